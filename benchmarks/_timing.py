@@ -1,0 +1,17 @@
+"""Shared timing helper for the benchmarks: best-of-repeats wall time per call."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+
+def per_call_s(fn: Callable[[], object], number: int, repeat: int = 5) -> float:
+    """Best (lowest) mean seconds per call of ``fn`` over ``repeat`` runs of ``number`` calls."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / number)
+    return best

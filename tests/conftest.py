@@ -1,0 +1,19 @@
+import numpy as np
+import pytest
+from hypothesis import strategies as st
+
+from vine_plan.models.kinematics import TipState
+from vine_plan.robot import default_robot
+
+
+@pytest.fixture(scope="session")
+def robot():
+    return default_robot()
+
+
+def tip_states():
+    """Random tip states well inside the prototype's workspace (|bend| < ~40 deg)."""
+    return st.builds(
+        lambda x, y, z, zeta: TipState(np.array([x, y, z]), zeta),
+        st.floats(-0.15, 0.15), st.floats(-0.15, 0.15), st.floats(0.2, 0.9), st.floats(-0.3, 0.3),
+    )

@@ -1,0 +1,90 @@
+"""The command line: outputs, JSON keys and exit codes."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from vine_plan.cli import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_ik_json_keys_and_values(capsys):
+    """`ik --json` gives travel_mm and counts keyed by axis; extension pays out all five."""
+    code, out, _ = run(capsys, "ik", "--tip-mm", "0", "0", "350", "--json")
+    assert code == 0
+    d = json.loads(out)
+    assert set(d["travel_mm"]) == {"tail", "w1", "w2", "w3", "w4"}
+    assert d["travel_mm"]["tail"] == pytest.approx(50.0)
+    assert d["counts"]["tail"] == round(0.05 * 6768346.607)
+
+
+def test_ik_with_start_and_zeta(capsys):
+    """A cycling request from a given start is tail +c, walls −c."""
+    code, out, _ = run(capsys, "ik", "--tip-mm", "0", "0", "400", "--zeta-mm", "30",
+                       "--from-tip-mm", "0", "0", "400", "--from-zeta-mm", "0", "--json")
+    assert code == 0
+    t = json.loads(out)["travel_mm"]
+    assert t["tail"] == pytest.approx(30) and t["w3"] == pytest.approx(-30)
+
+
+def test_fk_json_round_trip(capsys):
+    """`fk` from 100 mm of tail alone grows the tip 50 mm with zero residual."""
+    code, out, _ = run(capsys, "fk", "--travel-mm", "100", "0", "0", "0", "0", "--json")
+    assert code == 0
+    d = json.loads(out)
+    assert d["tip_mm"] == pytest.approx([0, 0, 350])
+    assert d["zeta_mm"] == pytest.approx(50)
+    assert d["residual_mm"] < 1e-6
+
+
+@pytest.mark.parametrize(("argv", "code", "needle"), [
+    (["ik", "--tip-mm", "nan", "0", "300"], 2, "not a finite number"),
+    (["ik", "--tip-mm", "0", "0", "-50"], 2, "z must be > 0"),
+    (["ik", "--tip-mm", "0", "0", "1500"], 3, "exceeds the deployable length 1100.0 mm"),
+    (["ik", "--tip-mm", "0", "0", "300", "--zeta-mm", "2000"], 3, "past the wall rollers"),
+    (["fk", "--travel-mm", "1", "2", "3"], 2, "expected 5 arguments"),
+    (["robot", "check", "/nonexistent.toml"], 2, "cannot read robot file"),
+])
+def test_bad_input_gives_one_line_and_exit_code(capsys, argv, code, needle):
+    """Bad input is one line on stderr with exit code 2; infeasible requests exit 3."""
+    got, _, err = run(capsys, *argv)
+    assert got == code
+    assert needle in err
+    assert err.count("\n") == 1
+
+
+def test_robot_file_with_negative_field_via_cli(tmp_path, capsys):
+    """`robot check` on a file with a negative size names the field and exits 2."""
+    from importlib import resources
+
+    text = (resources.files("vine_plan") / "robots" / "prototype.toml").read_text()
+    bad = tmp_path / "r.toml"
+    bad.write_text(text.replace('spool_diameter_mm = { value = 36.6', 'spool_diameter_mm = { value = -36.6'))
+    code, _, err = run(capsys, "robot", "check", str(bad))
+    assert code == 2
+    assert "tail.spool_diameter_mm = -36.6: must be > 0 [mm]" in err
+
+
+def test_robot_show_json_has_unit_keys(capsys):
+    """`robot show --json` includes body_radius_mm and tail_anchor_mm."""
+    code, out, _ = run(capsys, "robot", "show", "--json")
+    assert code == 0
+    d = json.loads(out)
+    assert d["body_radius_mm"] == 63.5
+    assert d["tail_anchor_mm"] == [0.0, 0.0, -300.0]
+    assert d["sources"]["body.radius_mm"].startswith("paper")
+
+
+def test_console_script_argparse_errors_are_one_line():
+    """The installed entry point reports argparse errors on one line, exit code 2, no traceback."""
+    p = subprocess.run([sys.executable, "-m", "vine_plan.cli", "ik", "--tip-mm", "1", "2"],
+                       capture_output=True, text=True)
+    assert p.returncode == 2
+    assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr

@@ -1,0 +1,244 @@
+"""The ``vine-plan`` command: parses arguments, calls the library, prints.
+
+Exit codes: 0 success, 2 invalid input, 3 infeasible request, 4 a run that did not
+succeed. Errors are one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from vine_plan.errors import InfeasibleError, InvalidInputError, VinePlanError
+from vine_plan.units import MM
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and exit code 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _finite(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return v
+
+
+def _print_json(obj) -> None:
+    print(json.dumps(obj, indent=2, allow_nan=False))
+
+
+def _robot(args):
+    from vine_plan.robot import default_robot, load_robot
+
+    return load_robot(args.robot) if getattr(args, "robot", None) else default_robot()
+
+
+def _start_state(robot, args):
+    from vine_plan.models.kinematics import TipState, validate_tip
+
+    home = TipState.home(robot)
+    tip = home.tip_m if args.from_tip_mm is None else np.array(args.from_tip_mm) * MM
+    zeta = home.zeta_m if args.from_zeta_mm is None else args.from_zeta_mm * MM
+    validate_tip(tip, "--from-tip-mm")
+    return TipState(np.asarray(tip, dtype=float), float(zeta))
+
+
+def _axes_dict(values, digits=None) -> dict:
+    from vine_plan.robot import AXES
+
+    if digits is None:
+        return {a: int(v) for a, v in zip(AXES, values, strict=True)}
+    return {a: round(float(v), digits) for a, v in zip(AXES, values, strict=True)}
+
+
+# --------------------------------------------------------------------------------------
+
+
+def cmd_robot_show(args) -> int:
+    """Print the resolved robot description."""
+    robot = _robot(args)
+    d = robot.to_dict()
+    if args.json:
+        _print_json(d)
+        return 0
+    print(f"robot {d['name']}  (hash {d['hash']}, from {d['source_file']})")
+    for k, v in d.items():
+        if k in ("name", "hash", "source_file", "tools", "sources", "pressure", "home"):
+            continue
+        print(f"  {k:<24} {v}")
+    print(f"  home                     tip_mm={d['home']['tip_mm']} zeta_mm={d['home']['zeta_mm']}")
+    for name, c in d["pressure"].items():
+        print(f"  pressure {name:<15} {c['min_kpa']:g}-{c['max_kpa']:g} kPa, {c['rate_kpa_s']:g} kPa/s")
+    print("  tools:")
+    for t in d["tools"]:
+        extra = {k: v for k, v in t.items() if k not in ("kind", "name")}
+        print(f"    {t['kind']:<11} {t['name']:<14} {extra}")
+    return 0
+
+
+def cmd_robot_check(args) -> int:
+    """Validate a robot file."""
+    from vine_plan.robot import load_robot
+
+    robot = load_robot(args.file)
+    if args.json:
+        _print_json({"valid": True, "name": robot.name, "hash": robot.hash})
+    else:
+        print(f"{args.file}: valid robot description {robot.name!r} (hash {robot.hash})")
+    return 0
+
+
+def _raise_if_infeasible(robot, state, what: str) -> None:
+    from vine_plan.models.membrane import state_violations
+
+    reasons = state_violations(robot, state)
+    if reasons:
+        raise InfeasibleError(f"{what} is infeasible: " + "; ".join(reasons), tuple(reasons))
+
+
+def cmd_ik(args) -> int:
+    """Inverse kinematics: axis travel and encoder counts from a start state to a target."""
+    from vine_plan.models.kinematics import TipState, validate_tip
+    from vine_plan.models.modes import move_to
+
+    robot = _robot(args)
+    start = _start_state(robot, args)
+    tip = validate_tip(np.array(args.tip_mm) * MM, "--tip-mm")
+    zeta = start.zeta_m if args.zeta_mm is None else args.zeta_mm * MM
+    target = TipState(tip, zeta)
+    _raise_if_infeasible(robot, start, "the start state")
+    _raise_if_infeasible(robot, target, "the target")
+    move = move_to(robot, start, target, "ik")
+    travel_mm = move.travel_m / MM
+    if args.json:
+        _print_json({
+            "robot": robot.name, "robot_hash": robot.hash,
+            "from_tip_mm": (start.tip_m / MM).round(9).tolist(), "from_zeta_mm": round(start.zeta_m / MM, 9),
+            "tip_mm": (tip / MM).round(9).tolist(), "zeta_mm": round(zeta / MM, 9),
+            "travel_mm": _axes_dict(travel_mm, 9), "counts": _axes_dict(move.counts),
+        })
+        return 0
+    print(f"from tip {np.round(start.tip_m / MM, 3).tolist()} mm, zeta {start.zeta_m / MM:.3f} mm")
+    print(f"  to tip {np.round(tip / MM, 3).tolist()} mm, zeta {zeta / MM:.3f} mm   (robot {robot.name})")
+    print(f"{'axis':<6}{'travel_mm':>14}{'counts':>14}")
+    for a, t, c in zip(("tail", "w1", "w2", "w3", "w4"), travel_mm, move.counts, strict=True):
+        print(f"{a:<6}{t:>14.4f}{int(c):>14d}")
+    return 0
+
+
+def cmd_fk(args) -> int:
+    """Forward kinematics: tip and membrane offset reached by measured travel."""
+    from vine_plan.models.kinematics import forward_kinematics
+
+    robot = _robot(args)
+    start = _start_state(robot, args)
+    res = forward_kinematics(robot, start, np.array(args.travel_mm) * MM)
+    if not res.success:
+        raise InfeasibleError("forward kinematics did not converge for this travel")
+    if res.state.tip_m[2] <= 0:
+        raise InfeasibleError("this travel puts the tip behind the base plane: outside the model")
+    tip_mm = res.state.tip_m / MM
+    if args.json:
+        _print_json({"tip_mm": tip_mm.round(9).tolist(), "zeta_mm": round(res.state.zeta_m / MM, 9),
+                     "residual_mm": res.residual_m / MM, "iterations": res.iterations})
+        return 0
+    print(f"tip      {np.round(tip_mm, 4).tolist()} mm")
+    print(f"zeta     {res.state.zeta_m / MM:.4f} mm")
+    print(f"residual {res.residual_m / MM:.3g} mm (inconsistency of the five travels: slip, miscalibration)")
+    return 0
+
+
+# --------------------------------------------------------------------------------------
+
+
+def _add_robot_opt(p) -> None:
+    p.add_argument("--robot", metavar="FILE", help="robot description (default: the embedded prototype)")
+
+
+def _add_json_opt(p) -> None:
+    p.add_argument("--json", action="store_true", help="print JSON for scripts")
+
+
+def _add_start_opts(p) -> None:
+    p.add_argument("--from-tip-mm", nargs=3, type=_finite, metavar=("X", "Y", "Z"),
+                   help="start tip position [mm] (default: the robot's home)")
+    p.add_argument("--from-zeta-mm", type=_finite, metavar="Z",
+                   help="start membrane offset of the reference mark [mm] (default: home)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser (exposed for tests and docs)."""
+    p = _Parser(prog="vine-plan", description="Plan and execute manipulation for wall-retraction vine robots.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    robot = sub.add_parser("robot", help="show or check a robot description")
+    rsub = robot.add_subparsers(dest="robot_command", required=True, parser_class=_Parser)
+    show = rsub.add_parser("show", help="print the resolved description")
+    _add_robot_opt(show)
+    _add_json_opt(show)
+    show.set_defaults(func=cmd_robot_show)
+    check = rsub.add_parser("check", help="validate a robot file")
+    check.add_argument("file")
+    _add_json_opt(check)
+    check.set_defaults(func=cmd_robot_check)
+
+    ik = sub.add_parser("ik", help="inverse kinematics: travel and counts to a target")
+    ik.add_argument("--tip-mm", nargs=3, type=_finite, required=True, metavar=("X", "Y", "Z"),
+                    help="target tip position [mm]")
+    ik.add_argument("--zeta-mm", type=_finite, metavar="Z",
+                    help="target membrane offset of the reference mark [mm] (default: unchanged)")
+    _add_start_opts(ik)
+    _add_robot_opt(ik)
+    _add_json_opt(ik)
+    ik.set_defaults(func=cmd_ik)
+
+    fk = sub.add_parser("fk", help="forward kinematics from measured travel")
+    fk.add_argument("--travel-mm", nargs=5, type=_finite, required=True,
+                    metavar=("T", "W1", "W2", "W3", "W4"), help="measured travel per axis [mm]")
+    _add_start_opts(fk)
+    _add_robot_opt(fk)
+    _add_json_opt(fk)
+    fk.set_defaults(func=cmd_fk)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help, or a usage error already printed on one line
+        return int(e.code or 0)
+    func: Callable[[argparse.Namespace], int] = args.func
+    try:
+        return func(args)
+    except InfeasibleError as e:
+        print(f"vine-plan: infeasible: {e}", file=sys.stderr, flush=True)
+        return e.exit_code
+    except (InvalidInputError, VinePlanError) as e:
+        msg = " ".join(str(e).split())
+        print(f"vine-plan: error: {msg}", file=sys.stderr, flush=True)
+        return e.exit_code
+    except BrokenPipeError:
+        return 0
+
+
+def run() -> None:
+    """Console-script entry point."""
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    run()

@@ -1,0 +1,1 @@
+"""Pure model functions: kinematics, membrane inventory, motion modes, fingers, torus, grasp, body."""
