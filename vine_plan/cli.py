@@ -11,6 +11,7 @@ import json
 import math
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -160,6 +161,106 @@ def cmd_fk(args) -> int:
     return 0
 
 
+def _finger_for(robot, name):
+    """A finger design and its anchor offset: a robot finger set, a design name or a finger file."""
+    from vine_plan.models.fingers import finger_of, load_finger
+    from vine_plan.units import DEG
+
+    sets = robot.tools_of("finger_set")
+    if name is None:
+        if not sets:
+            raise InvalidInputError(f"robot {robot.name!r} has no finger set: pass --finger DESIGN")
+        return finger_of(robot, sets[0].name), sets[0].anchor_offset_rad, sets[0].name
+    if any(t.name == name for t in sets):
+        tool = robot.tool(name)
+        return finger_of(robot, name), tool.anchor_offset_rad, name
+    try:
+        return load_finger(name), 25 * DEG, None
+    except InvalidInputError as e:
+        names = ", ".join(t.name for t in sets)
+        raise InvalidInputError(f"--finger {name!r}: not a finger set of robot {robot.name!r} ({names}) and {e}") from e
+
+
+def cmd_maps(args) -> int:
+    """Finger and grasp maps: bending, centerlines, workspaces, max enclosable diameter."""
+    from vine_plan.models.fingers import load_finger
+    from vine_plan.models.grasp import enclosure_workspace, max_enclosable_radius, reachable_workspace
+    from vine_plan.robot import builtin_finger_designs
+    from vine_plan.units import DEG, KPA
+
+    robot = _robot(args)
+    design, offset, set_name = _finger_for(robot, args.finger)
+    for name, v in (("--pressure-step-kpa", args.pressure_step_kpa), ("--toroid-step-deg", args.toroid_step_deg)):
+        if v <= 0:
+            raise InvalidInputError(f"{name} = {v!r}: must be > 0")
+    rt = robot.torus_radius_m
+    pmax = design.max_pressure_pa / KPA
+    pressures = np.arange(0.0, pmax + 1e-9, args.pressure_step_kpa) * KPA
+    toroids = np.arange(0.0, 180.0 + 1e-9, args.toroid_step_deg) * DEG
+    radius = max_enclosable_radius(design, rt, pressures[:, None], toroids[None, :], offset)
+    diameter_mm = 2 * radius / MM
+    best = [None if np.all(np.isnan(row)) else round(float(np.nanmax(row)), 3) for row in diameter_mm]
+    if args.output or args.json:
+        coarse_p = np.arange(0.0, pmax + 1e-9, 10.0) * KPA
+        coarse_t = np.arange(0.0, 180.0 + 1e-9, 5.0) * DEG
+        reach = reachable_workspace(design, rt, offset, coarse_p, coarse_t)
+        encl = enclosure_workspace(design, rt, offset, coarse_p, coarse_t)
+    if args.output:
+        from vine_plan.viz import maps_figure, save_figure
+
+        designs = [load_finger(n) for n in builtin_finger_designs()]
+        if design.name not in builtin_finger_designs():
+            designs.append(design)
+        fig = maps_figure(design, designs, rt, offset, pressures, toroids, 2 * radius, reach, encl)
+        save_figure(fig, args.output)
+    if args.json:
+        _print_json({
+            "finger": {"name": design.name, "length_mm": round(design.length_m / MM, 6), "pleats": design.pleats,
+                       "estimate": design.estimate, "finger_set": set_name},
+            "anchor_offset_deg": round(offset / DEG, 6),
+            "pressure_kpa": np.round(pressures / KPA, 6).tolist(),
+            "toroid_deg": np.round(toroids / DEG, 6).tolist(),
+            "max_diameter_mm": [[None if np.isnan(v) else round(float(v), 3) for v in row] for row in diameter_mm],
+            "bending_deg": np.round(design.bending(pressures) / DEG, 6).tolist(),
+            "best_diameter_mm": best,
+            "reachable_area_mm2": round(reach.area / MM**2, 1),
+            "enclosure_area_mm2": round(encl.area / MM**2, 1),
+            "figure": args.output,
+        })
+        return 0
+    print(f"finger {design.name}: {design.length_m / MM:.0f} mm, {design.pleats} pleats"
+          + (" (tables are estimates)" if design.estimate else ""))
+    print(f"{'pressure_kpa':>12}{'bending_deg':>12}{'toroid_range_deg':>18}{'best_diameter_mm':>18}")
+    step = max(1, round(10.0 / args.pressure_step_kpa))
+    for i in range(0, len(pressures), step):
+        ok = ~np.isnan(diameter_mm[i])
+        rng = f"{toroids[ok][0] / DEG:.0f}-{toroids[ok][-1] / DEG:.0f}" if ok.any() else "none"
+        bd = "-" if best[i] is None else f"{best[i]:.1f}"
+        print(f"{pressures[i] / KPA:>12.0f}{design.bending(pressures[i]) / DEG:>12.1f}{rng:>18}{bd:>18}")
+    if args.output:
+        print(f"figure written to {args.output}")
+    return 0
+
+
+def cmd_calibrate_finger(args) -> int:
+    """Fit a monotone finger model to measured samples and write a finger file."""
+    from vine_plan.calibrate import calibrate_finger
+    from vine_plan.io import atomic_write_text
+
+    name = args.name or Path(args.output).stem
+    design = calibrate_finger(args.samples, name, args.length_mm, args.pleats, args.knot_step_kpa)
+    atomic_write_text(args.output, design.to_toml())
+    res = design.fit_residual
+    if args.json:
+        _print_json({"name": name, "output": args.output, **res})
+    else:
+        print(f"wrote {args.output}: finger {name!r}, {args.length_mm:g} mm, {args.pleats} pleats")
+        print(f"  bending fit RMS {res['bending_rms_deg']:.3f} deg over {res['bending_samples']} samples")
+        print(f"  force fit RMS   {res['force_rms_n']:.4f} N over {res['force_samples']} samples")
+        print(f"  use it: design = \"{args.output}\" in a [[tools]] finger set of your robot file")
+    return 0
+
+
 # --------------------------------------------------------------------------------------
 
 
@@ -211,6 +312,27 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_opt(fk)
     _add_json_opt(fk)
     fk.set_defaults(func=cmd_fk)
+
+    maps = sub.add_parser("maps", help="finger and grasp maps (bending, workspaces, max diameter)")
+    _add_robot_opt(maps)
+    maps.add_argument("--finger", metavar="NAME", help="finger set of the robot, design name or finger file")
+    maps.add_argument("-o", "--output", metavar="PNG", help="write the figure here")
+    maps.add_argument("--pressure-step-kpa", type=_finite, default=1.0, help="grid step in pressure (default 1)")
+    maps.add_argument("--toroid-step-deg", type=_finite, default=1.0, help="grid step in toroid angle (default 1)")
+    _add_json_opt(maps)
+    maps.set_defaults(func=cmd_maps)
+
+    cal = sub.add_parser("calibrate", help="calibrate models from measurements")
+    csub = cal.add_subparsers(dest="calibrate_command", required=True, parser_class=_Parser)
+    cf = csub.add_parser("finger", help="fit a monotone finger model to measured samples")
+    cf.add_argument("samples", help="CSV with pressure_kpa, angle_deg, force_n columns")
+    cf.add_argument("-o", "--output", required=True, metavar="TOML", help="finger file to write")
+    cf.add_argument("--name", help="design name (default: the output file's stem)")
+    cf.add_argument("--length-mm", type=_finite, default=120.0, help="finger length (default 120)")
+    cf.add_argument("--pleats", type=int, default=12, help="pleat count (default 12)")
+    cf.add_argument("--knot-step-kpa", type=_finite, default=5.0, help="fit knot spacing (default 5)")
+    _add_json_opt(cf)
+    cf.set_defaults(func=cmd_calibrate_finger)
     return p
 
 

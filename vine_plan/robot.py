@@ -68,6 +68,8 @@ class Tool:
     """Payload mass [kg] (payloads only)."""
     size_m: float = 0.0
     """Payload size that must pass the lumen [m] (payloads only)."""
+    anchor_offset_rad: float = 0.0
+    """Inward offset of the finger base set by its anchor strings [rad] (finger sets only)."""
 
 
 @dataclass(frozen=True)
@@ -124,6 +126,12 @@ class RobotSpec:
     """Offset of the membrane reference mark from the distal point at home [m]."""
     tools: tuple[Tool, ...]
     """Tools mounted on the membrane."""
+    collapse_knockdown: float = 1.0
+    """Knock-down factor on the wrinkling moment ½πPr³ [-] (calibrated, see the robot file)."""
+    contact_patch_m: float = 0.005
+    """Radius of a fingertip's soft contact patch [m]."""
+    coupling_file: str = "builtin"
+    """Finger–body coupling data (stiffness, pull-out): ``builtin`` or a file path."""
     sources: dict[str, str] = field(default_factory=dict, compare=False)
     """Where each value comes from, keyed by field path (paper section or assumption)."""
     source_file: str = field(default="", compare=False)
@@ -174,7 +182,8 @@ class RobotSpec:
                 "material_mm": mm(t.material_m),
             }
             if t.kind == "finger_set":
-                d.update(design=t.design, pressure_channel=t.pressure_channel)
+                d.update(design=t.design, pressure_channel=t.pressure_channel,
+                         anchor_offset_deg=round(t.anchor_offset_rad / DEG, 9))
             elif t.kind == "camera":
                 d.update(fov_deg=round(t.fov_rad / DEG, 9))
             else:
@@ -212,6 +221,9 @@ class RobotSpec:
             },
             "home": {"tip_mm": mm(self.home_tip_m), "zeta_mm": mm(self.home_zeta_m)},
             "tools": tools,
+            "collapse_knockdown": self.collapse_knockdown,
+            "contact_patch_mm": mm(self.contact_patch_m),
+            "coupling_file": self.coupling_file,
             "sources": dict(self.sources),
         }
 
@@ -361,7 +373,8 @@ def _read_tool(r: _Reader, where: str, channels: dict, base_dir: Path | None) ->
         if ch not in channels or ch == "body":
             allowed = ", ".join(c for c in channels if c != "body")
             raise field_error(where, f"{r.path}.pressure_channel", ch, f"must name a finger channel: {allowed}")
-        t = Tool(kind, name, az, mat, design=design, pressure_channel=ch)
+        offset = r.number("anchor_offset_deg", "deg", lo=0, hi=90, default=25.0) * DEG
+        t = Tool(kind, name, az, mat, design=design, pressure_channel=ch, anchor_offset_rad=offset)
     elif kind == "camera":
         fov = r.number("fov_deg", "deg", lo=0, lo_open=True, hi=180, default=70.0)
         t = Tool(kind, name, az, mat, fov_rad=fov * DEG)
@@ -392,6 +405,17 @@ def parse_robot(data: dict, where: str = "<robot>", base_dir: Path | None = None
     density = b.number("areal_density_g_m2", "g/m^2", lo=0, lo_open=True) * GRAM
     threshold = b.number("eversion_threshold_kpa", "kPa", lo=0) * KPA
     b.finish()
+
+    mech = top.sub("mechanics", required=False)
+    knockdown = mech.number("collapse_knockdown", "-", lo=0, lo_open=True, hi=1, default=1.0)
+    patch = mech.number("contact_patch_mm", "mm", lo=0, lo_open=True, default=5.0) * MM
+    coupling = mech.string("coupling_file", default="builtin")
+    if coupling != "builtin":
+        cp = Path(coupling) if Path(coupling).is_absolute() or base_dir is None else base_dir / coupling
+        if not cp.is_file():
+            raise field_error(where, "mechanics.coupling_file", coupling, "must be \"builtin\" or an existing file")
+        coupling = str(cp)
+    mech.finish()
 
     m = top.sub("membrane")
     stock = m.number("spool_stock_mm", "mm", lo=0) * MM
@@ -464,7 +488,8 @@ def parse_robot(data: dict, where: str = "<robot>", base_dir: Path | None = None
         counts_per_rev=cpr, gear_ratio=gear, velocity_m_s=vel, acceleration_m_s2=acc,
         jerk_m_s3=jerk, wrap_angle_rad=wrap, roller_traction_n=traction,
         roller_friction=friction, pressure=channels, home_tip_m=home_tip,
-        home_zeta_m=home_zeta, tools=tuple(tools), sources=dict(top.sources), source_file=where,
+        home_zeta_m=home_zeta, tools=tuple(tools), collapse_knockdown=knockdown,
+        contact_patch_m=patch, coupling_file=coupling, sources=dict(top.sources), source_file=where,
     )
     _check_home(spec, where)
     return spec

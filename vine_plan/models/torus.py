@@ -1,0 +1,115 @@
+"""Torus geometry and finger placement (paper Fig. 5A, S11; MODEL.md §5).
+
+Cross-section plane through the body axis and a finger azimuth: x lateral (toward the
+finger's azimuth), y distal, origin at the distal-plane centre G, midway between the two
+torus cross-section circles of radius R_t centred at (±R_t, 0).
+
+Toroid angle θ_t ∈ [0, π]: 0 at the inner side where the tail enters, π/2 at the most
+distal point, π at the outer equator; θ_t = π/2 + ζ/R_t, so membrane transport sets it.
+The right finger's base sits at (R_t − R_t cos θ_t, R_t sin θ_t) with heading
+γ0 = π − θ_t + θ_offset (the outward normal turned inward by the anchor strings);
+inflation curls it further inward, to tip heading γ0 + θ_bending. The left finger is the
+mirror image (x → −x).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from vine_plan.errors import InvalidInputError
+from vine_plan.models._ops import ops
+from vine_plan.models.fingers import FingerDesign, arc_point, centerline, finger_of
+from vine_plan.models.kinematics import TipState, distal_frame_xyz, rotate_planar_xyz
+from vine_plan.robot import RobotSpec
+from vine_plan.units import DEG
+
+
+def toroid_angle(torus_radius_m: float, zeta_m):
+    """Toroid angle θ_t [rad] of a material point at offset ζ from the distal point."""
+    return math.pi / 2 + zeta_m / torus_radius_m
+
+
+def zeta_for_toroid(torus_radius_m: float, toroid_rad):
+    """Offset ζ [m] that puts a material point at toroid angle θ_t."""
+    return (toroid_rad - math.pi / 2) * torus_radius_m
+
+
+def check_toroid(toroid_rad: float, field: str = "toroid angle") -> float:
+    """A toroid angle on the torus, [0°, 180°], else InvalidInputError."""
+    if not math.isfinite(toroid_rad) or not -1e-12 <= toroid_rad <= math.pi + 1e-12:
+        raise InvalidInputError(f"{field} = {toroid_rad / DEG!r} deg: must be within 0-180 deg (on the torus)")
+    return toroid_rad
+
+
+def finger_base(torus_radius_m: float, toroid_rad, offset_rad):
+    """Right finger base point and heading in the cross-section: ``(x, y, heading)``."""
+    o = ops(toroid_rad, offset_rad)
+    rt = torus_radius_m
+    return rt - rt * o.cos(toroid_rad), rt * o.sin(toroid_rad), math.pi - toroid_rad + offset_rad
+
+
+def fingertip(design: FingerDesign, torus_radius_m: float, toroid_rad, pressure_pa, offset_rad):
+    """Right fingertip point and heading in the cross-section: ``(x, y, heading)``.
+
+    Floats, NumPy arrays (broadcast) or CasADi expressions.
+    """
+    x0, y0, h0 = finger_base(torus_radius_m, toroid_rad, offset_rad)
+    return arc_point(x0, y0, h0, design.curvature(pressure_pa), design.length_m)
+
+
+def finger_centerline(design: FingerDesign, torus_radius_m: float, toroid_rad, pressure_pa, offset_rad,
+                      n: int = 32) -> np.ndarray:
+    """Right finger centerline in the cross-section, shape (..., n, 2) [m] (numeric)."""
+    x0, y0, h0 = finger_base(torus_radius_m, np.asarray(toroid_rad, float), offset_rad)
+    return centerline(design, pressure_pa, x0, y0, h0, n)
+
+
+def mirror(points: np.ndarray) -> np.ndarray:
+    """The left finger from the right one: x → −x."""
+    out = np.array(points, dtype=float, copy=True)
+    out[..., 0] *= -1.0
+    return out
+
+
+class FingerSetPose(NamedTuple):
+    """Both fingers of a set in the base frame."""
+
+    toroid_rad: float
+    """Toroid angle of the set's base [rad]."""
+    bases_m: np.ndarray
+    """Finger base points, shape (2, 3) [m]: the finger at the set's azimuth, then its pair."""
+    tips_m: np.ndarray
+    """Fingertip points, shape (2, 3) [m]."""
+    centerlines_m: np.ndarray
+    """Centerlines, shape (2, n, 3) [m]."""
+
+
+def cross_section_to_base(robot: RobotSpec, state: TipState, azimuth_rad: float, xy) -> np.ndarray:
+    """Map cross-section points (..., 2) at an azimuth to the base frame (..., 3) [m]."""
+    p = np.asarray(state.tip_m, dtype=float)
+    nx, ny, nz, _ = distal_frame_xyz(*map(float, p))
+    n = np.array([nx, ny, nz])
+    g = p - robot.torus_radius_m * n
+    u = np.array(rotate_planar_xyz(nx, ny, nz, math.cos(azimuth_rad), math.sin(azimuth_rad)))
+    xy = np.asarray(xy, dtype=float)
+    return g + xy[..., :1] * u + xy[..., 1:2] * n
+
+
+def finger_set_pose(robot: RobotSpec, state: TipState, finger_set: str, pressure_pa: float,
+                    n: int = 32) -> FingerSetPose:
+    """Where a robot's finger set is, in the base frame, at a state and finger pressure."""
+    tool = robot.tool(finger_set)
+    design = finger_of(robot, finger_set)
+    rt = robot.torus_radius_m
+    theta = toroid_angle(rt, float(state.zeta_m) + tool.material_m)
+    check_toroid(theta, f"toroid angle of {finger_set}")
+    right = finger_centerline(design, rt, theta, pressure_pa, tool.anchor_offset_rad, n)
+    lines = np.stack([
+        cross_section_to_base(robot, state, tool.azimuth_rad, right),
+        cross_section_to_base(robot, state, tool.azimuth_rad + math.pi, right),
+    ])
+    return FingerSetPose(theta, lines[:, 0, :], lines[:, -1, :], lines)
+
