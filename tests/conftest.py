@@ -15,5 +15,8 @@ def tip_states():
     """Random tip states well inside the prototype's workspace (|bend| < ~40 deg)."""
     return st.builds(
         lambda x, y, z, zeta: TipState(np.array([x, y, z]), zeta),
-        st.floats(-0.15, 0.15), st.floats(-0.15, 0.15), st.floats(0.2, 0.9), st.floats(-0.3, 0.3),
+        st.floats(-0.15, 0.15),
+        st.floats(-0.15, 0.15),
+        st.floats(0.2, 0.9),
+        st.floats(-0.3, 0.3),
     )

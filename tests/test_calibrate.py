@@ -65,18 +65,36 @@ def test_cli_writes_a_finger_file_a_robot_can_use(tmp_path, capsys):
     text = (resources.files("vine_plan") / "robots" / "prototype.toml").read_text()
     robot_file = tmp_path / "robot.toml"
     robot_file.write_text(text.replace('design = "pleated_120_np12"', 'design = "my_finger.toml"'))
-    assert main(["maps", "--robot", str(robot_file), "--finger", "fingers_120", "--json",
-                 "--pressure-step-kpa", "25", "--toroid-step-deg", "45"]) == 0
+    assert (
+        main(
+            [
+                "maps",
+                "--robot",
+                str(robot_file),
+                "--finger",
+                "fingers_120",
+                "--json",
+                "--pressure-step-kpa",
+                "25",
+                "--toroid-step-deg",
+                "45",
+            ]
+        )
+        == 0
+    )
     assert json.loads(capsys.readouterr().out)["finger"]["name"] == "my_finger"
 
 
-@pytest.mark.parametrize(("text", "needle"), [
-    ("pressure,angle\n1,2\n", "needs a header"),
-    ("pressure_kpa,angle_deg,force_n\n10,abc,1\n", "line 2: angle_deg = 'abc': must be a number"),
-    ("pressure_kpa,angle_deg,force_n\n10,nan,1\n", "must be a finite number"),
-    ("pressure_kpa,angle_deg,force_n\n-5,3,1\n", "pressure_kpa = -5.0: must be a number >= 0"),
-    ("pressure_kpa,angle_deg,force_n\n10,3,1\n20,5,2\n", "needs at least 3 samples"),
-])
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("pressure,angle\n1,2\n", "needs a header"),
+        ("pressure_kpa,angle_deg,force_n\n10,abc,1\n", "line 2: angle_deg = 'abc': must be a number"),
+        ("pressure_kpa,angle_deg,force_n\n10,nan,1\n", "must be a finite number"),
+        ("pressure_kpa,angle_deg,force_n\n-5,3,1\n", "pressure_kpa = -5.0: must be a number >= 0"),
+        ("pressure_kpa,angle_deg,force_n\n10,3,1\n20,5,2\n", "needs at least 3 samples"),
+    ],
+)
 def test_bad_sample_files(tmp_path, text, needle):
     """Malformed sample files give one-line errors naming line and column."""
     f = tmp_path / "bad.csv"

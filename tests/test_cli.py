@@ -27,8 +27,23 @@ def test_ik_json_keys_and_values(capsys):
 
 def test_ik_with_start_and_zeta(capsys):
     """A cycling request from a given start is tail +c, walls −c."""
-    code, out, _ = run(capsys, "ik", "--tip-mm", "0", "0", "400", "--zeta-mm", "30",
-                       "--from-tip-mm", "0", "0", "400", "--from-zeta-mm", "0", "--json")
+    code, out, _ = run(
+        capsys,
+        "ik",
+        "--tip-mm",
+        "0",
+        "0",
+        "400",
+        "--zeta-mm",
+        "30",
+        "--from-tip-mm",
+        "0",
+        "0",
+        "400",
+        "--from-zeta-mm",
+        "0",
+        "--json",
+    )
     assert code == 0
     t = json.loads(out)["travel_mm"]
     assert t["tail"] == pytest.approx(30) and t["w3"] == pytest.approx(-30)
@@ -44,14 +59,17 @@ def test_fk_json_round_trip(capsys):
     assert d["residual_mm"] < 1e-6
 
 
-@pytest.mark.parametrize(("argv", "code", "needle"), [
-    (["ik", "--tip-mm", "nan", "0", "300"], 2, "not a finite number"),
-    (["ik", "--tip-mm", "0", "0", "-50"], 2, "z must be > 0"),
-    (["ik", "--tip-mm", "0", "0", "1500"], 3, "exceeds the deployable length 1100.0 mm"),
-    (["ik", "--tip-mm", "0", "0", "300", "--zeta-mm", "2000"], 3, "past the wall rollers"),
-    (["fk", "--travel-mm", "1", "2", "3"], 2, "expected 5 arguments"),
-    (["robot", "check", "/nonexistent.toml"], 2, "cannot read robot file"),
-])
+@pytest.mark.parametrize(
+    ("argv", "code", "needle"),
+    [
+        (["ik", "--tip-mm", "nan", "0", "300"], 2, "not a finite number"),
+        (["ik", "--tip-mm", "0", "0", "-50"], 2, "z must be > 0"),
+        (["ik", "--tip-mm", "0", "0", "1500"], 3, "exceeds the deployable length 1100.0 mm"),
+        (["ik", "--tip-mm", "0", "0", "300", "--zeta-mm", "2000"], 3, "past the wall rollers"),
+        (["fk", "--travel-mm", "1", "2", "3"], 2, "expected 5 arguments"),
+        (["robot", "check", "/nonexistent.toml"], 2, "cannot read robot file"),
+    ],
+)
 def test_bad_input_gives_one_line_and_exit_code(capsys, argv, code, needle):
     """Bad input is one line on stderr with exit code 2; infeasible requests exit 3."""
     got, _, err = run(capsys, *argv)
@@ -66,7 +84,7 @@ def test_robot_file_with_negative_field_via_cli(tmp_path, capsys):
 
     text = (resources.files("vine_plan") / "robots" / "prototype.toml").read_text()
     bad = tmp_path / "r.toml"
-    bad.write_text(text.replace('spool_diameter_mm = { value = 36.6', 'spool_diameter_mm = { value = -36.6'))
+    bad.write_text(text.replace("spool_diameter_mm = { value = 36.6", "spool_diameter_mm = { value = -36.6"))
     code, _, err = run(capsys, "robot", "check", str(bad))
     assert code == 2
     assert "tail.spool_diameter_mm = -36.6: must be > 0 [mm]" in err
@@ -84,7 +102,8 @@ def test_robot_show_json_has_unit_keys(capsys):
 
 def test_console_script_argparse_errors_are_one_line():
     """The installed entry point reports argparse errors on one line, exit code 2, no traceback."""
-    p = subprocess.run([sys.executable, "-m", "vine_plan.cli", "ik", "--tip-mm", "1", "2"],
-                       capture_output=True, text=True)
+    p = subprocess.run(
+        [sys.executable, "-m", "vine_plan.cli", "ik", "--tip-mm", "1", "2"], capture_output=True, text=True
+    )
     assert p.returncode == 2
     assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr

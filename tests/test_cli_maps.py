@@ -12,8 +12,13 @@ def test_maps_json_has_the_grid_and_the_finger(capsys):
     code = main(["maps", "--json", "--pressure-step-kpa", "10", "--toroid-step-deg", "10"])
     assert code == 0
     d = json.loads(capsys.readouterr().out)
-    assert d["finger"] == {"name": "pleated_120_np12", "length_mm": 120.0, "pleats": 12, "estimate": True,
-                           "finger_set": "fingers_120"}
+    assert d["finger"] == {
+        "name": "pleated_120_np12",
+        "length_mm": 120.0,
+        "pleats": 12,
+        "estimate": True,
+        "finger_set": "fingers_120",
+    }
     assert d["pressure_kpa"] == [0, 10, 20, 30, 40, 50]
     assert len(d["toroid_deg"]) == 19
     assert len(d["max_diameter_mm"]) == 6 and all(len(r) == 19 for r in d["max_diameter_mm"])
@@ -26,17 +31,34 @@ def test_maps_json_has_the_grid_and_the_finger(capsys):
 def test_maps_writes_a_figure(tmp_path, capsys):
     """`maps -o` writes a PNG."""
     out = tmp_path / "m.png"
-    assert main(["maps", "--finger", "pleated_70_np12", "-o", str(out),
-                 "--pressure-step-kpa", "5", "--toroid-step-deg", "5"]) == 0
+    assert (
+        main(
+            [
+                "maps",
+                "--finger",
+                "pleated_70_np12",
+                "-o",
+                str(out),
+                "--pressure-step-kpa",
+                "5",
+                "--toroid-step-deg",
+                "5",
+            ]
+        )
+        == 0
+    )
     assert out.read_bytes()[:4] == b"\x89PNG"
     assert "pleated_70_np12" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize(("argv", "needle"), [
-    (["maps", "--finger", "claw"], "not a finger set of robot"),
-    (["maps", "--pressure-step-kpa", "0"], "--pressure-step-kpa = 0.0: must be > 0"),
-    (["maps", "--toroid-step-deg", "nan"], "not a finite number"),
-])
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["maps", "--finger", "claw"], "not a finger set of robot"),
+        (["maps", "--pressure-step-kpa", "0"], "--pressure-step-kpa = 0.0: must be > 0"),
+        (["maps", "--toroid-step-deg", "nan"], "not a finite number"),
+    ],
+)
 def test_maps_bad_input(capsys, argv, needle):
     """Unknown fingers and bad grid steps are one-line errors with exit code 2."""
     assert main(argv) == 2

@@ -31,8 +31,14 @@ def test_default_robot_is_the_paper_prototype():
 def test_every_prototype_value_carries_a_source():
     """Each numeric field of the prototype file names its source (paper section or assumption)."""
     r = default_robot()
-    for key in ("body.radius_mm", "tail.anchor_mm", "walls.wrap_angle_deg", "limits.velocity_mm_s",
-                "encoders.gear_ratio", "home.tip_mm"):
+    for key in (
+        "body.radius_mm",
+        "tail.anchor_mm",
+        "walls.wrap_angle_deg",
+        "limits.velocity_mm_s",
+        "encoders.gear_ratio",
+        "home.tip_mm",
+    ):
         assert r.sources[key]
     assert "assumption" in r.sources["walls.wrap_angle_deg"]
     assert "S5.1" in r.sources["body.radius_mm"]
@@ -70,19 +76,22 @@ def _set(d: dict, path: str, value) -> dict:
 _DEL = object()
 
 
-@pytest.mark.parametrize(("path", "value", "pattern"), [
-    ("body.radius_mm", _DEL, r"body\.radius_mm = None: missing"),
-    ("body.radius_mm", -5.0, r"body\.radius_mm = -5\.0: must be > 0 \[mm\]"),
-    ("body.radius_mm", float("nan"), r"body\.radius_mm = nan: must be a finite number"),
-    ("body.radius_mm", "big", r"must be a finite number"),
-    ("limits.velocity_mm_s", [40, 40], r"must be a list of 5 numbers"),
-    ("limits.jerk_mm_s3", [1, 1, 1, 0, 1], r"limits\.jerk_mm_s3\[3\] = 0: must be > 0"),
-    ("tail.anchor_mm", [0, 0, 10], r"behind the base plane"),
-    ("membrane.reservoir_home_mm", 5000, r"must be <= 1200"),
-    ("body.colour", "red", r"body\.colour = 'red': unknown field; allowed here:"),
-    ("pressure.body", _DEL, r"pressure\.body = None: missing"),
-    ("home.tip_mm", [0, 0, 2000], r"home is outside the workspace"),
-])
+@pytest.mark.parametrize(
+    ("path", "value", "pattern"),
+    [
+        ("body.radius_mm", _DEL, r"body\.radius_mm = None: missing"),
+        ("body.radius_mm", -5.0, r"body\.radius_mm = -5\.0: must be > 0 \[mm\]"),
+        ("body.radius_mm", float("nan"), r"body\.radius_mm = nan: must be a finite number"),
+        ("body.radius_mm", "big", r"must be a finite number"),
+        ("limits.velocity_mm_s", [40, 40], r"must be a list of 5 numbers"),
+        ("limits.jerk_mm_s3", [1, 1, 1, 0, 1], r"limits\.jerk_mm_s3\[3\] = 0: must be > 0"),
+        ("tail.anchor_mm", [0, 0, 10], r"behind the base plane"),
+        ("membrane.reservoir_home_mm", 5000, r"must be <= 2000"),
+        ("body.colour", "red", r"body\.colour = 'red': unknown field; allowed here:"),
+        ("pressure.body", _DEL, r"pressure\.body = None: missing"),
+        ("home.tip_mm", [0, 0, 2000], r"home is outside the workspace"),
+    ],
+)
 def test_bad_fields_give_one_line_errors(path, value, pattern):
     """A wrong or missing field names the file, the field, the value and what is allowed."""
     d = _set(_proto(), path, value)
@@ -133,4 +142,9 @@ def test_unreadable_and_malformed_files(tmp_path):
 def test_builtin_finger_designs_are_listed():
     """The five finger designs of the paper ship with the package."""
     assert set(builtin_finger_designs()) == {
-        "pleated_120_np10", "pleated_120_np12", "pleated_120_np14", "pleated_120_np16", "pleated_70_np12"}
+        "pleated_120_np10",
+        "pleated_120_np12",
+        "pleated_120_np14",
+        "pleated_120_np16",
+        "pleated_70_np12",
+    }

@@ -73,10 +73,12 @@ def read_samples(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
     need = {"pressure_kpa"}
     cols = set(rows[0]) if rows else set()
     if not rows or not need <= cols or not ({"angle_deg", "force_n"} & cols):
-        raise InvalidInputError(f"{p}: needs a header with pressure_kpa and angle_deg and/or force_n, "
-                                f"found {sorted(cols) or 'no rows'}")
+        raise InvalidInputError(
+            f"{p}: needs a header with pressure_kpa and angle_deg and/or force_n, found {sorted(cols) or 'no rows'}"
+        )
     pa, aa, pf, ff = [], [], [], []
     for i, row in enumerate(rows, start=2):
+
         def num(col, row=row, i=i):
             s = (row.get(col) or "").strip()
             if not s:
@@ -88,6 +90,7 @@ def read_samples(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
             if not math.isfinite(v):
                 raise InvalidInputError(f"{p}: line {i}: {col} = {s!r}: must be a finite number")
             return v
+
         pr = num("pressure_kpa")
         if pr is None or pr < 0:
             raise InvalidInputError(f"{p}: line {i}: pressure_kpa = {pr!r}: must be a number >= 0 [kPa]")
@@ -104,8 +107,9 @@ def read_samples(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
     return np.array(pa), np.array(aa), np.array(pf), np.array(ff)
 
 
-def calibrate_finger(path: str | Path, name: str, length_mm: float, pleats: int,
-                     knot_step_kpa: float = 5.0) -> FingerDesign:
+def calibrate_finger(
+    path: str | Path, name: str, length_mm: float, pleats: int, knot_step_kpa: float = 5.0
+) -> FingerDesign:
     """Fit a finger design to measured samples; the design records its fit residuals."""
     if not math.isfinite(length_mm) or length_mm <= 0:
         raise InvalidInputError(f"length_mm = {length_mm!r}: must be a finite number > 0 [mm]")
@@ -120,10 +124,19 @@ def calibrate_finger(path: str | Path, name: str, length_mm: float, pleats: int,
     bend = fit_monotone(pa, aa, knots)
     force = fit_monotone(pf, ff, knots)
     return FingerDesign(
-        name=name, length_m=length_mm * MM, pleats=pleats,
-        pressure_pa=tuple(float(k) * KPA for k in knots), bending_rad=tuple(float(v) * DEG for v in bend.values),
-        force_pressure_pa=tuple(float(k) * KPA for k in knots), force_n=tuple(float(v) for v in force.values),
-        estimate=False, source=f"calibrated from {Path(path).name} (monotone fit, cvxpy + Clarabel)",
-        fit_residual={"bending_rms_deg": round(bend.rms, 6), "force_rms_n": round(force.rms, 6),
-                      "bending_samples": len(pa), "force_samples": len(pf)},
+        name=name,
+        length_m=length_mm * MM,
+        pleats=pleats,
+        pressure_pa=tuple(float(k) * KPA for k in knots),
+        bending_rad=tuple(float(v) * DEG for v in bend.values),
+        force_pressure_pa=tuple(float(k) * KPA for k in knots),
+        force_n=tuple(float(v) for v in force.values),
+        estimate=False,
+        source=f"calibrated from {Path(path).name} (monotone fit, cvxpy + Clarabel)",
+        fit_residual={
+            "bending_rms_deg": round(bend.rms, 6),
+            "force_rms_n": round(force.rms, 6),
+            "bending_samples": len(pa),
+            "force_samples": len(pf),
+        },
     )

@@ -124,12 +124,18 @@ def cmd_ik(args) -> int:
     move = move_to(robot, start, target, "ik")
     travel_mm = move.travel_m / MM
     if args.json:
-        _print_json({
-            "robot": robot.name, "robot_hash": robot.hash,
-            "from_tip_mm": (start.tip_m / MM).round(9).tolist(), "from_zeta_mm": round(start.zeta_m / MM, 9),
-            "tip_mm": (tip / MM).round(9).tolist(), "zeta_mm": round(zeta / MM, 9),
-            "travel_mm": _axes_dict(travel_mm, 9), "counts": _axes_dict(move.counts),
-        })
+        _print_json(
+            {
+                "robot": robot.name,
+                "robot_hash": robot.hash,
+                "from_tip_mm": (start.tip_m / MM).round(9).tolist(),
+                "from_zeta_mm": round(start.zeta_m / MM, 9),
+                "tip_mm": (tip / MM).round(9).tolist(),
+                "zeta_mm": round(zeta / MM, 9),
+                "travel_mm": _axes_dict(travel_mm, 9),
+                "counts": _axes_dict(move.counts),
+            }
+        )
         return 0
     print(f"from tip {np.round(start.tip_m / MM, 3).tolist()} mm, zeta {start.zeta_m / MM:.3f} mm")
     print(f"  to tip {np.round(tip / MM, 3).tolist()} mm, zeta {zeta / MM:.3f} mm   (robot {robot.name})")
@@ -152,8 +158,14 @@ def cmd_fk(args) -> int:
         raise InfeasibleError("this travel puts the tip behind the base plane: outside the model")
     tip_mm = res.state.tip_m / MM
     if args.json:
-        _print_json({"tip_mm": tip_mm.round(9).tolist(), "zeta_mm": round(res.state.zeta_m / MM, 9),
-                     "residual_mm": res.residual_m / MM, "iterations": res.iterations})
+        _print_json(
+            {
+                "tip_mm": tip_mm.round(9).tolist(),
+                "zeta_mm": round(res.state.zeta_m / MM, 9),
+                "residual_mm": res.residual_m / MM,
+                "iterations": res.iterations,
+            }
+        )
         return 0
     print(f"tip      {np.round(tip_mm, 4).tolist()} mm")
     print(f"zeta     {res.state.zeta_m / MM:.4f} mm")
@@ -214,22 +226,31 @@ def cmd_maps(args) -> int:
         fig = maps_figure(design, designs, rt, offset, pressures, toroids, 2 * radius, reach, encl)
         save_figure(fig, args.output)
     if args.json:
-        _print_json({
-            "finger": {"name": design.name, "length_mm": round(design.length_m / MM, 6), "pleats": design.pleats,
-                       "estimate": design.estimate, "finger_set": set_name},
-            "anchor_offset_deg": round(offset / DEG, 6),
-            "pressure_kpa": np.round(pressures / KPA, 6).tolist(),
-            "toroid_deg": np.round(toroids / DEG, 6).tolist(),
-            "max_diameter_mm": [[None if np.isnan(v) else round(float(v), 3) for v in row] for row in diameter_mm],
-            "bending_deg": np.round(design.bending(pressures) / DEG, 6).tolist(),
-            "best_diameter_mm": best,
-            "reachable_area_mm2": round(reach.area / MM**2, 1),
-            "enclosure_area_mm2": round(encl.area / MM**2, 1),
-            "figure": args.output,
-        })
+        _print_json(
+            {
+                "finger": {
+                    "name": design.name,
+                    "length_mm": round(design.length_m / MM, 6),
+                    "pleats": design.pleats,
+                    "estimate": design.estimate,
+                    "finger_set": set_name,
+                },
+                "anchor_offset_deg": round(offset / DEG, 6),
+                "pressure_kpa": np.round(pressures / KPA, 6).tolist(),
+                "toroid_deg": np.round(toroids / DEG, 6).tolist(),
+                "max_diameter_mm": [[None if np.isnan(v) else round(float(v), 3) for v in row] for row in diameter_mm],
+                "bending_deg": np.round(design.bending(pressures) / DEG, 6).tolist(),
+                "best_diameter_mm": best,
+                "reachable_area_mm2": round(reach.area / MM**2, 1),
+                "enclosure_area_mm2": round(encl.area / MM**2, 1),
+                "figure": args.output,
+            }
+        )
         return 0
-    print(f"finger {design.name}: {design.length_m / MM:.0f} mm, {design.pleats} pleats"
-          + (" (tables are estimates)" if design.estimate else ""))
+    print(
+        f"finger {design.name}: {design.length_m / MM:.0f} mm, {design.pleats} pleats"
+        + (" (tables are estimates)" if design.estimate else "")
+    )
     print(f"{'pressure_kpa':>12}{'bending_deg':>12}{'toroid_range_deg':>18}{'best_diameter_mm':>18}")
     step = max(1, round(10.0 / args.pressure_step_kpa))
     for i in range(0, len(pressures), step):
@@ -257,8 +278,68 @@ def cmd_calibrate_finger(args) -> int:
         print(f"wrote {args.output}: finger {name!r}, {args.length_mm:g} mm, {args.pleats} pleats")
         print(f"  bending fit RMS {res['bending_rms_deg']:.3f} deg over {res['bending_samples']} samples")
         print(f"  force fit RMS   {res['force_rms_n']:.4f} N over {res['force_samples']} samples")
-        print(f"  use it: design = \"{args.output}\" in a [[tools]] finger set of your robot file")
+        print(f'  use it: design = "{args.output}" in a [[tools]] finger set of your robot file')
     return 0
+
+
+def cmd_grasp(args) -> int:
+    """Plan a grasp of an object and write the plan file."""
+    from vine_plan.models.kinematics import TipState, validate_tip
+    from vine_plan.models.objects import load_object
+    from vine_plan.planning.grasp import plan_grasp
+
+    robot = _robot(args)
+    obj = load_object(args.object)
+    start = TipState.home(robot)
+    if args.from_tip_mm is not None:
+        start = TipState(validate_tip(np.array(args.from_tip_mm) * MM, "--from-tip-mm"), start.zeta_m)
+    result = plan_grasp(robot, obj, start)
+    summary = result.summary()
+    if result.feasible and args.output:
+        result.plan.save(args.output)
+        summary["plan_file"] = args.output
+    if result.feasible and args.plot:
+        from vine_plan.viz import grasp_figure, save_figure
+
+        save_figure(grasp_figure(robot, result), args.plot)
+        summary["figure"] = args.plot
+    if args.json:
+        _print_json(summary)
+    else:
+        _print_grasp(summary)
+    if not result.feasible:
+        if not args.json:
+            print(f"vine-plan: infeasible: {result.why}", file=sys.stderr, flush=True)
+        return InfeasibleError.exit_code
+    return 0
+
+
+def _print_grasp(s: dict) -> None:
+    print(f"object {s['object']}: candidates")
+    print(f"  {'finger set':<13}{'mode':<11}{'status':<17}{'ms':>7}{'iter':>6}  reason")
+    for c in s["candidates"]:
+        print(
+            f"  {c['finger_set']:<13}{c['mode']:<11}{c['status']:<17}{c['solve_time_ms']:>7.1f}"
+            f"{c['iterations'] or 0:>6}  {c['reason']}"
+        )
+    print(f"choice: {s['why']}")
+    if not s["feasible"]:
+        return
+    print(
+        f"  toroid angle {s['toroid_deg']:.1f} deg, finger {s['finger_pressure_kpa']:.1f} kPa "
+        f"(bending {s['bending_deg']:.1f} deg), body {s['body_pressure_kpa']:.1f} kPa"
+    )
+    print(
+        f"  tip {s['tip_mm']} mm, seating {s['seating_mm']:.1f} mm, robustness {s['robustness']:.2f}, "
+        f"margin {s['margin_n']:.3f} N beyond the weight in every direction"
+    )
+    print("  segments:")
+    for seg in s["segments"]:
+        print(f"    {seg['kind']:<10}{seg['duration_s']:>8.2f} s")
+    print(
+        f"  total {s['duration_s']:.2f} s; planned in {s['solve_time_ms']:.1f} ms"
+        + (f"; plan written to {s['plan_file']}" if s.get("plan_file") else "")
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -273,10 +354,19 @@ def _add_json_opt(p) -> None:
 
 
 def _add_start_opts(p) -> None:
-    p.add_argument("--from-tip-mm", nargs=3, type=_finite, metavar=("X", "Y", "Z"),
-                   help="start tip position [mm] (default: the robot's home)")
-    p.add_argument("--from-zeta-mm", type=_finite, metavar="Z",
-                   help="start membrane offset of the reference mark [mm] (default: home)")
+    p.add_argument(
+        "--from-tip-mm",
+        nargs=3,
+        type=_finite,
+        metavar=("X", "Y", "Z"),
+        help="start tip position [mm] (default: the robot's home)",
+    )
+    p.add_argument(
+        "--from-zeta-mm",
+        type=_finite,
+        metavar="Z",
+        help="start membrane offset of the reference mark [mm] (default: home)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -296,18 +386,29 @@ def build_parser() -> argparse.ArgumentParser:
     check.set_defaults(func=cmd_robot_check)
 
     ik = sub.add_parser("ik", help="inverse kinematics: travel and counts to a target")
-    ik.add_argument("--tip-mm", nargs=3, type=_finite, required=True, metavar=("X", "Y", "Z"),
-                    help="target tip position [mm]")
-    ik.add_argument("--zeta-mm", type=_finite, metavar="Z",
-                    help="target membrane offset of the reference mark [mm] (default: unchanged)")
+    ik.add_argument(
+        "--tip-mm", nargs=3, type=_finite, required=True, metavar=("X", "Y", "Z"), help="target tip position [mm]"
+    )
+    ik.add_argument(
+        "--zeta-mm",
+        type=_finite,
+        metavar="Z",
+        help="target membrane offset of the reference mark [mm] (default: unchanged)",
+    )
     _add_start_opts(ik)
     _add_robot_opt(ik)
     _add_json_opt(ik)
     ik.set_defaults(func=cmd_ik)
 
     fk = sub.add_parser("fk", help="forward kinematics from measured travel")
-    fk.add_argument("--travel-mm", nargs=5, type=_finite, required=True,
-                    metavar=("T", "W1", "W2", "W3", "W4"), help="measured travel per axis [mm]")
+    fk.add_argument(
+        "--travel-mm",
+        nargs=5,
+        type=_finite,
+        required=True,
+        metavar=("T", "W1", "W2", "W3", "W4"),
+        help="measured travel per axis [mm]",
+    )
     _add_start_opts(fk)
     _add_robot_opt(fk)
     _add_json_opt(fk)
@@ -321,6 +422,15 @@ def build_parser() -> argparse.ArgumentParser:
     maps.add_argument("--toroid-step-deg", type=_finite, default=1.0, help="grid step in toroid angle (default 1)")
     _add_json_opt(maps)
     maps.set_defaults(func=cmd_maps)
+
+    gr = sub.add_parser("grasp", help="plan a grasp of an object into a plan file")
+    gr.add_argument("object", help="object file (TOML)")
+    _add_robot_opt(gr)
+    gr.add_argument("--from-tip-mm", nargs=3, type=_finite, metavar=("X", "Y", "Z"), help="start tip (default home)")
+    gr.add_argument("-o", "--output", metavar="PLAN.json", help="write the plan file here")
+    gr.add_argument("--plot", metavar="PNG", help="draw the grasp and the timelines")
+    _add_json_opt(gr)
+    gr.set_defaults(func=cmd_grasp)
 
     cal = sub.add_parser("calibrate", help="calibrate models from measurements")
     csub = cal.add_subparsers(dest="calibrate_command", required=True, parser_class=_Parser)

@@ -132,6 +132,8 @@ class RobotSpec:
     """Radius of a fingertip's soft contact patch [m]."""
     coupling_file: str = "builtin"
     """Finger–body coupling data (stiffness, pull-out): ``builtin`` or a file path."""
+    gravity_dir: tuple[float, float, float] = (0.0, -1.0, 0.0)
+    """Unit direction of gravity in the base frame (default: body growing horizontally)."""
     sources: dict[str, str] = field(default_factory=dict, compare=False)
     """Where each value comes from, keyed by field path (paper section or assumption)."""
     source_file: str = field(default="", compare=False)
@@ -182,8 +184,11 @@ class RobotSpec:
                 "material_mm": mm(t.material_m),
             }
             if t.kind == "finger_set":
-                d.update(design=t.design, pressure_channel=t.pressure_channel,
-                         anchor_offset_deg=round(t.anchor_offset_rad / DEG, 9))
+                d.update(
+                    design=t.design,
+                    pressure_channel=t.pressure_channel,
+                    anchor_offset_deg=round(t.anchor_offset_rad / DEG, 9),
+                )
             elif t.kind == "camera":
                 d.update(fov_deg=round(t.fov_rad / DEG, 9))
             else:
@@ -224,6 +229,7 @@ class RobotSpec:
             "collapse_knockdown": self.collapse_knockdown,
             "contact_patch_mm": mm(self.contact_patch_m),
             "coupling_file": self.coupling_file,
+            "gravity_dir": list(self.gravity_dir),
             "sources": dict(self.sources),
         }
 
@@ -282,16 +288,22 @@ class _Reader:
         if isinstance(raw, dict):
             unknown = set(raw) - {"value", "source"}
             if unknown or "value" not in raw:
-                raise field_error(
-                    self.where, self._name(key), raw, "must be a value or { value = …, source = \"…\" }"
-                )
+                raise field_error(self.where, self._name(key), raw, 'must be a value or { value = …, source = "…" }')
             if "source" in raw:
                 self.sources[self._name(key)] = str(raw["source"])
             raw = raw["value"]
         return raw
 
-    def number(self, key: str, unit: str, *, lo: float | None = None, lo_open: bool = False,
-               hi: float | None = None, default: Any = ...) -> float:
+    def number(
+        self,
+        key: str,
+        unit: str,
+        *,
+        lo: float | None = None,
+        lo_open: bool = False,
+        hi: float | None = None,
+        default: Any = ...,
+    ) -> float:
         """A finite number within [lo, hi] (lo excluded when ``lo_open``)."""
         raw = self._raw(key, default)
         return self._check_number(self._name(key), raw, unit, lo, lo_open, hi)
@@ -307,14 +319,16 @@ class _Reader:
             raise field_error(self.where, name, raw, f"must be <= {hi:g} [{unit}]")
         return v
 
-    def vector(self, key: str, n: int, unit: str, *, lo: float | None = None,
-               lo_open: bool = False) -> tuple[float, ...]:
+    def vector(
+        self, key: str, n: int, unit: str, *, lo: float | None = None, lo_open: bool = False
+    ) -> tuple[float, ...]:
         """A list of ``n`` finite numbers."""
         raw = self._raw(key)
         if not isinstance(raw, list) or len(raw) != n:
             raise field_error(self.where, self._name(key), raw, f"must be a list of {n} numbers [{unit}]")
-        return tuple(self._check_number(f"{self._name(key)}[{i}]", x, unit, lo, lo_open, None)
-                     for i, x in enumerate(raw))
+        return tuple(
+            self._check_number(f"{self._name(key)}[{i}]", x, unit, lo, lo_open, None) for i, x in enumerate(raw)
+        )
 
     def string(self, key: str, default: Any = ..., choices: tuple[str, ...] = ()) -> str:
         raw = self._raw(key, default)
@@ -335,8 +349,9 @@ class _Reader:
         unknown = sorted(set(self.data) - self.used)
         if unknown:
             known = ", ".join(sorted(self.used)) or "none"
-            raise field_error(self.where, self._name(unknown[0]), self.data[unknown[0]],
-                              f"unknown field; allowed here: {known}")
+            raise field_error(
+                self.where, self._name(unknown[0]), self.data[unknown[0]], f"unknown field; allowed here: {known}"
+            )
 
 
 def builtin_finger_designs() -> tuple[str, ...]:
@@ -399,8 +414,9 @@ def parse_robot(data: dict, where: str = "<robot>", base_dir: Path | None = None
     deploy = b.number("deployable_length_mm", "mm", lo=0, lo_open=True) * MM
     minlen = b.number("min_length_mm", "mm", lo=0, lo_open=True) * MM
     if minlen >= deploy:
-        raise field_error(where, "body.min_length_mm", minlen / MM,
-                          f"must be below body.deployable_length_mm ({deploy / MM:g} mm)")
+        raise field_error(
+            where, "body.min_length_mm", minlen / MM, f"must be below body.deployable_length_mm ({deploy / MM:g} mm)"
+        )
     bend = b.number("max_bend_deg", "deg", lo=0, lo_open=True, hi=89) * DEG
     density = b.number("areal_density_g_m2", "g/m^2", lo=0, lo_open=True) * GRAM
     threshold = b.number("eversion_threshold_kpa", "kPa", lo=0) * KPA
@@ -413,9 +429,19 @@ def parse_robot(data: dict, where: str = "<robot>", base_dir: Path | None = None
     if coupling != "builtin":
         cp = Path(coupling) if Path(coupling).is_absolute() or base_dir is None else base_dir / coupling
         if not cp.is_file():
-            raise field_error(where, "mechanics.coupling_file", coupling, "must be \"builtin\" or an existing file")
+            raise field_error(where, "mechanics.coupling_file", coupling, 'must be "builtin" or an existing file')
         coupling = str(cp)
     mech.finish()
+
+    mount = top.sub("mounting", required=False)
+    gdir = (0.0, -1.0, 0.0)
+    if "gravity" in mount.data:
+        gdir = mount.vector("gravity", 3, "-")
+        gn = math.sqrt(sum(v * v for v in gdir))
+        if gn == 0:
+            raise field_error(where, "mounting.gravity", list(gdir), "must be a non-zero direction")
+        gdir = tuple(v / gn for v in gdir)
+    mount.finish()
 
     m = top.sub("membrane")
     stock = m.number("spool_stock_mm", "mm", lo=0) * MM
@@ -426,8 +452,9 @@ def parse_robot(data: dict, where: str = "<robot>", base_dir: Path | None = None
     t = top.sub("tail")
     anchor = tuple(v * MM for v in t.vector("anchor_mm", 3, "mm"))
     if anchor[2] >= 0:
-        raise field_error(where, "tail.anchor_mm[2]", anchor[2] / MM,
-                          "must be < 0: the tail anchor lies behind the base plane")
+        raise field_error(
+            where, "tail.anchor_mm[2]", anchor[2] / MM, "must be < 0: the tail anchor lies behind the base plane"
+        )
     spool_d = t.number("spool_diameter_mm", "mm", lo=0, lo_open=True) * MM
     t.finish()
 
@@ -481,15 +508,37 @@ def parse_robot(data: dict, where: str = "<robot>", base_dir: Path | None = None
     top.finish()
 
     spec = RobotSpec(
-        name=name, body_radius_m=radius, deployable_length_m=deploy, min_length_m=minlen,
-        max_bend_rad=bend, areal_density_kg_m2=density, eversion_threshold_pa=threshold,
-        spool_stock_m=stock, reservoir_capacity_m=cap, reservoir_home_m=res_home,
-        tail_anchor_m=anchor, spool_diameter_m=spool_d, roller_diameter_m=roller_d,
-        counts_per_rev=cpr, gear_ratio=gear, velocity_m_s=vel, acceleration_m_s2=acc,
-        jerk_m_s3=jerk, wrap_angle_rad=wrap, roller_traction_n=traction,
-        roller_friction=friction, pressure=channels, home_tip_m=home_tip,
-        home_zeta_m=home_zeta, tools=tuple(tools), collapse_knockdown=knockdown,
-        contact_patch_m=patch, coupling_file=coupling, sources=dict(top.sources), source_file=where,
+        name=name,
+        body_radius_m=radius,
+        deployable_length_m=deploy,
+        min_length_m=minlen,
+        max_bend_rad=bend,
+        areal_density_kg_m2=density,
+        eversion_threshold_pa=threshold,
+        spool_stock_m=stock,
+        reservoir_capacity_m=cap,
+        reservoir_home_m=res_home,
+        tail_anchor_m=anchor,
+        spool_diameter_m=spool_d,
+        roller_diameter_m=roller_d,
+        counts_per_rev=cpr,
+        gear_ratio=gear,
+        velocity_m_s=vel,
+        acceleration_m_s2=acc,
+        jerk_m_s3=jerk,
+        wrap_angle_rad=wrap,
+        roller_traction_n=traction,
+        roller_friction=friction,
+        pressure=channels,
+        home_tip_m=home_tip,
+        home_zeta_m=home_zeta,
+        tools=tuple(tools),
+        collapse_knockdown=knockdown,
+        contact_patch_m=patch,
+        coupling_file=coupling,
+        gravity_dir=gdir,
+        sources=dict(top.sources),
+        source_file=where,
     )
     _check_home(spec, where)
     return spec
@@ -501,8 +550,12 @@ def _check_home(spec: RobotSpec, where: str) -> None:
 
     problems = workspace_violations(spec, np.array(spec.home_tip_m))
     if problems:
-        raise field_error(where, "home.tip_mm", [round(v / MM, 3) for v in spec.home_tip_m],
-                          f"home is outside the workspace: {problems[0]}")
+        raise field_error(
+            where,
+            "home.tip_mm",
+            [round(v / MM, 3) for v in spec.home_tip_m],
+            f"home is outside the workspace: {problems[0]}",
+        )
 
 
 def load_robot(path: str | Path | None = None) -> RobotSpec:

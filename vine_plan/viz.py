@@ -53,8 +53,9 @@ def _fill(ax, geom, **kw):
         first = False
 
 
-def maps_figure(design, designs, torus_radius_m, offset_rad, pressures_pa, toroids_rad, diameter_m,
-                reachable, enclosure):
+def maps_figure(
+    design, designs, torus_radius_m, offset_rad, pressures_pa, toroids_rad, diameter_m, reachable, enclosure
+):
     """The finger/grasp maps: bending vs pressure (Fig. 4C), centerlines (Fig. 4D),
     workspaces (Fig. 5B/5D) and the max-enclosable-diameter map (Fig. 5C)."""
     from vine_plan.models.fingers import centerline
@@ -65,11 +66,19 @@ def maps_figure(design, designs, torus_radius_m, offset_rad, pressures_pa, toroi
     p = np.linspace(0, max(d.max_pressure_pa for d in designs), 101)
     for d in designs:
         style = "-" if d.name == design.name else "--"
-        ax.plot(p / KPA, d.bending(p) / DEG, style, lw=2.2 if d.name == design.name else 1.2,
-                label=f"{d.name} ({d.length_m / MM:.0f} mm, N_p={d.pleats})")
+        ax.plot(
+            p / KPA,
+            d.bending(p) / DEG,
+            style,
+            lw=2.2 if d.name == design.name else 1.2,
+            label=f"{d.name} ({d.length_m / MM:.0f} mm, N_p={d.pleats})",
+        )
         ax.plot(np.array(d.pressure_pa) / KPA, np.array(d.bending_rad) / DEG, "o", ms=3, color=ax.lines[-1].get_color())
-    ax.set(xlabel="finger pressure [kPa]", ylabel="bending angle [deg]",
-           title="Bending vs pressure" + (" (estimates from the paper's curves)" if design.estimate else ""))
+    ax.set(
+        xlabel="finger pressure [kPa]",
+        ylabel="bending angle [deg]",
+        title="Bending vs pressure" + (" (estimates from the paper's curves)" if design.estimate else ""),
+    )
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
 
@@ -89,18 +98,133 @@ def maps_figure(design, designs, torus_radius_m, offset_rad, pressures_pa, toroi
     rt = torus_radius_m
     for s in (-1, 1):
         ax.plot((s * rt + rt * np.cos(th)) / MM, rt * np.sin(th) / MM, "k-", lw=1)
-    ax.set(xlabel="x [mm] (lateral)", ylabel="y [mm] (distal)", aspect="equal",
-           title=f"Finger workspace on the torus (offset {offset_rad / DEG:.0f} deg)")
+    ax.set(
+        xlabel="x [mm] (lateral)",
+        ylabel="y [mm] (distal)",
+        aspect="equal",
+        title=f"Finger workspace on the torus (offset {offset_rad / DEG:.0f} deg)",
+    )
     ax.legend(fontsize=8, loc="lower right")
     ax.grid(alpha=0.3)
 
     ax = axs[1, 1]
     dmm = np.asarray(diameter_m, float) / MM
-    im = ax.pcolormesh(np.asarray(toroids_rad) / DEG, np.asarray(pressures_pa) / KPA, np.ma.masked_invalid(dmm),
-                       shading="nearest", cmap="magma")
+    im = ax.pcolormesh(
+        np.asarray(toroids_rad) / DEG,
+        np.asarray(pressures_pa) / KPA,
+        np.ma.masked_invalid(dmm),
+        shading="nearest",
+        cmap="magma",
+    )
     fig.colorbar(im, ax=ax, label="max enclosable diameter [mm]")
-    ax.set(xlabel="toroid angle [deg]", ylabel="finger pressure [kPa]",
-           title="Max enclosable cylinder (blank: none)", xlim=(0, 180))
+    ax.set(
+        xlabel="toroid angle [deg]",
+        ylabel="finger pressure [kPa]",
+        title="Max enclosable cylinder (blank: none)",
+        xlim=(0, 180),
+    )
     fig.suptitle(f"vine_plan maps: {design.name}", fontsize=13)
     fig.tight_layout()
     return fig
+
+
+def _draw_robot(ax, robot, state, finger_set=None, finger_pressure_pa=0.0, axes=(2, 0), color="tab:blue"):
+    """Side view of the body (walls, tail, torus) and a finger set, projected on two base axes."""
+    from vine_plan.models.kinematics import membrane_point
+    from vine_plan.models.torus import finger_set_pose
+
+    i, j = axes
+    base = 0.0 if j == 0 else math.pi / 2  # the wall lines that bound this view
+    for az in (base, base + math.pi):
+        offs = np.linspace(-robot.torus_length_m / 2, robot.torus_length_m / 2 + 2.0, 200)
+        pts = membrane_point(robot, state, offs, az)
+        ax.plot(pts[:, i] / MM, pts[:, j] / MM, color=color, lw=2)
+    tail = membrane_point(robot, state, np.linspace(-3.0, -robot.torus_length_m / 2, 50), 0.0)
+    ax.plot(tail[:, i] / MM, tail[:, j] / MM, color=color, lw=1, ls="--")
+    if finger_set is not None:
+        try:
+            pose = finger_set_pose(robot, state, finger_set, finger_pressure_pa)
+        except InvalidInputError:
+            return
+        for line in pose.centerlines_m:
+            ax.plot(line[:, i] / MM, line[:, j] / MM, color="tab:orange", lw=3)
+
+
+def _draw_object(ax, obj, center_m, axes=(2, 0)):
+    import matplotlib.patches as mp
+
+    i, j = axes
+    c = np.asarray(center_m) / MM
+    e = np.eye(3)
+    wi, wj = obj.half_width_m(e[i]) / MM, obj.half_width_m(e[j]) / MM
+    normal = np.cross(e[i], e[j])
+    if obj.shape == "sphere" or (obj.shape == "cylinder" and abs(np.dot(obj.axis, normal)) > 0.99):
+        ax.add_patch(mp.Circle((c[i], c[j]), wi, color="tab:red", alpha=0.5))
+    else:
+        ax.add_patch(mp.Rectangle((c[i] - wi, c[j] - wj), 2 * wi, 2 * wj, color="tab:red", alpha=0.5))
+
+
+def grasp_figure(robot, result):
+    """The grasp: robot, fingers at their pressure and the object (top and side views), beside
+    the motor and pressure timelines."""
+    from vine_plan.models.kinematics import TipState
+
+    plt = _pyplot()
+    fig = plt.figure(figsize=(14, 8))
+    gs = fig.add_gridspec(2, 2, width_ratios=[1.1, 1])
+    plan, ch, obj = result.plan, result.chosen, result.obj
+    state = TipState(ch.tip_m, ch.zeta_m)
+    tool = robot.tool(ch.finger_set)
+    for k, (axes, name) in enumerate((((2, 0), "top view (z-x)"), ((2, 1), "side view (z-y)"))):
+        ax = fig.add_subplot(gs[k, 0])
+        start = TipState(np.array(plan.start["tip_mm"]) * MM, plan.start["zeta_mm"] * MM)
+        _draw_robot(ax, robot, start, axes=axes, color="0.7")
+        _draw_robot(ax, robot, state, ch.finger_set, ch.finger_pressure_pa, axes)
+        _draw_object(ax, obj, obj.position_m, axes)
+        if obj.place_m is not None:
+            _draw_object(ax, obj, obj.place_m, axes)
+            ax.plot(obj.place_m[axes[0]] / MM, obj.place_m[axes[1]] / MM, "k+")
+        tp = plan.tip_path_mm
+        ax.plot(tp[:, 1 + axes[0]], tp[:, 1 + axes[1]], "k:", lw=1, label="tip path")
+        ax.set(
+            xlabel=f"{'xyz'[axes[0]]} [mm]",
+            ylabel=f"{'xyz'[axes[1]]} [mm]",
+            aspect="equal",
+            title=f"{name}: {ch.mode} grasp of {obj.name} with {ch.finger_set} ({tool.pressure_channel})",
+        )
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower left")
+    ax = fig.add_subplot(gs[0, 1])
+    from vine_plan.robot import AXES
+
+    for k, a in enumerate(AXES):
+        ax.plot(plan.motor_t_s, plan.motor_travel_mm[:, k], label=a)
+    _segment_marks(ax, plan)
+    ax.set(xlabel="time [s]", ylabel="travel from home [mm]", title="Motor timelines (100 Hz setpoints)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax = fig.add_subplot(gs[1, 1])
+    for k, chn in enumerate(plan.pressure_channels):
+        ax.plot(plan.pressure_t_s, plan.pressure_kpa[:, k], label=chn)
+    _segment_marks(ax, plan)
+    ax.set(xlabel="time [s]", ylabel="pressure [kPa]", title="Pressure timelines (50 Hz setpoints)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def _segment_marks(ax, plan):
+    for s in plan.segments:
+        ax.axvline(s.t_start_s, color="0.85", lw=0.8, zorder=0)
+        ax.text(
+            s.t_start_s,
+            1.0,
+            s.kind,
+            transform=ax.get_xaxis_transform(),
+            fontsize=7,
+            rotation=90,
+            va="top",
+            ha="right",
+            color="0.4",
+        )

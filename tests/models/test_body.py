@@ -92,20 +92,27 @@ def test_body_laws_in_casadi_agree_with_numeric_and_fd():
     import casadi as ca
 
     w, p, s = ca.SX.sym("w"), ca.SX.sym("p"), ca.SX.sym("s")
-    e = ca.vertcat(roller_slip_force(22.58, 0.65, w), collapse_margin(R, p, s, 0.05, 0.2),
-                   base_moment(1.1, s, 0.05, 0.2))
+    e = ca.vertcat(
+        roller_slip_force(22.58, 0.65, w), collapse_margin(R, p, s, 0.05, 0.2), base_moment(1.1, s, 0.05, 0.2)
+    )
     fn = ca.Function("b", [ca.vertcat(w, p, s)], [e, ca.jacobian(e, ca.vertcat(w, p, s))])
     x0 = np.array([2.0, 6e3, 0.5])
 
     def num(x):
-        return np.array([roller_slip_force(22.58, 0.65, x[0]), collapse_margin(R, x[1], x[2], 0.05, 0.2),
-                         base_moment(1.1, x[2], 0.05, 0.2)])
+        return np.array(
+            [
+                roller_slip_force(22.58, 0.65, x[0]),
+                collapse_margin(R, x[1], x[2], 0.05, 0.2),
+                base_moment(1.1, x[2], 0.05, 0.2),
+            ]
+        )
 
     val, jac = fn(x0)
     assert np.array(val).ravel() == pytest.approx(num(x0), rel=1e-12)
     h = np.array([1e-6, 1e-2, 1e-7])
-    fd = np.column_stack([(num(x0 + np.eye(3)[k] * h[k]) - num(x0 - np.eye(3)[k] * h[k])) / (2 * h[k])
-                          for k in range(3)])
+    fd = np.column_stack(
+        [(num(x0 + np.eye(3)[k] * h[k]) - num(x0 - np.eye(3)[k] * h[k])) / (2 * h[k]) for k in range(3)]
+    )
     assert np.array(jac) == pytest.approx(fd, rel=1e-5, abs=1e-9)
 
 
@@ -131,8 +138,10 @@ def test_enclosure_pullout_above_fingertip_at_every_body_pressure():
 def test_coupling_data_is_replaceable(tmp_path):
     """A measured coupling file replaces the estimates; a decreasing one is refused."""
     f = tmp_path / "c.toml"
-    f.write_text("[stiffness]\nbody_pressure_kpa=[5,40]\nstiffness_n_mm=[0.02,0.08]\n"
-                 "[pullout]\nbody_pressure_kpa=[5,40]\nenclosure_n=[2,5]\nfingertip_n=[1,2]\n")
+    f.write_text(
+        "[stiffness]\nbody_pressure_kpa=[5,40]\nstiffness_n_mm=[0.02,0.08]\n"
+        "[pullout]\nbody_pressure_kpa=[5,40]\nenclosure_n=[2,5]\nfingertip_n=[1,2]\n"
+    )
     c = load_coupling(str(f))
     assert c.stiffness(5e3) == pytest.approx(20.0) and not c.estimate
     f.write_text(f.read_text().replace("[2,5]", "[5,2]"))
@@ -140,13 +149,16 @@ def test_coupling_data_is_replaceable(tmp_path):
         load_coupling.__wrapped__(str(f))
 
 
-@pytest.mark.parametrize(("channel", "kpa", "needle"), [
-    ("body", 45, "body pressure_kpa = 45.0: must be within 0.25-40 kPa"),
-    ("body", 0.1, "eversion threshold"),
-    ("finger_a", 55, "finger_a pressure_kpa = 55.0: must be within 0-50 kPa"),
-    ("finger_a", float("nan"), "must be within"),
-    ("finger_z", 10, "known channels are body, finger_a, finger_b"),
-])
+@pytest.mark.parametrize(
+    ("channel", "kpa", "needle"),
+    [
+        ("body", 45, "body pressure_kpa = 45.0: must be within 0.25-40 kPa"),
+        ("body", 0.1, "eversion threshold"),
+        ("finger_a", 55, "finger_a pressure_kpa = 55.0: must be within 0-50 kPa"),
+        ("finger_a", float("nan"), "must be within"),
+        ("finger_z", 10, "known channels are body, finger_a, finger_b"),
+    ],
+)
 def test_pressures_outside_their_range_are_one_line_errors(channel, kpa, needle):
     """A pressure above the limit, below the eversion threshold or NaN names its field and range."""
     with pytest.raises(InvalidInputError, match=needle.replace("(", r"\(")):

@@ -108,18 +108,25 @@ def test_pressure_for_bending_inverts_the_curve():
 
 
 def _finger_dict():
-    return {"name": "x", "length_mm": 100, "pleats": 12,
-            "bending": {"pressure_kpa": [0, 25, 50], "angle_deg": [0, 30, 60]},
-            "blocking_force": {"pressure_kpa": [0, 50], "force_n": [0, 1.5]}}
+    return {
+        "name": "x",
+        "length_mm": 100,
+        "pleats": 12,
+        "bending": {"pressure_kpa": [0, 25, 50], "angle_deg": [0, 30, 60]},
+        "blocking_force": {"pressure_kpa": [0, 50], "force_n": [0, 1.5]},
+    }
 
 
-@pytest.mark.parametrize(("path", "value", "needle"), [
-    (("bending", "angle_deg"), [0, 40, 30], "must be non-decreasing"),
-    (("bending", "pressure_kpa"), [0, 30, 20], "strictly increasing"),
-    (("bending", "angle_deg"), [0, float("nan"), 30], "finite numbers"),
-    (("length_mm",), -3, "must be a finite number > 0"),
-    (("blocking_force", "force_n"), [0, 1, 2], "as many entries"),
-])
+@pytest.mark.parametrize(
+    ("path", "value", "needle"),
+    [
+        (("bending", "angle_deg"), [0, 40, 30], "must be non-decreasing"),
+        (("bending", "pressure_kpa"), [0, 30, 20], "strictly increasing"),
+        (("bending", "angle_deg"), [0, float("nan"), 30], "finite numbers"),
+        (("length_mm",), -3, "must be a finite number > 0"),
+        (("blocking_force", "force_n"), [0, 1, 2], "as many entries"),
+    ],
+)
 def test_bad_finger_files_are_one_line_errors(path, value, needle):
     """A finger file with decreasing samples, NaN or a negative length is rejected, naming the field."""
     d = _finger_dict()

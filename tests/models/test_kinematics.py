@@ -145,8 +145,13 @@ def test_vectorized_ik_matches_scalar_ik():
 def test_counts_follow_travel():
     """Counts are travel times counts per metre, rounded."""
     c = travel_to_counts(R, np.array([0.1, -0.1, 0.0, 0.05, 1e-3]))
-    assert c.tolist() == [round(0.1 * R.counts_per_m[0]), round(-0.1 * R.counts_per_m[1]), 0,
-                          round(0.05 * R.counts_per_m[1]), round(1e-3 * R.counts_per_m[1])]
+    assert c.tolist() == [
+        round(0.1 * R.counts_per_m[0]),
+        round(-0.1 * R.counts_per_m[1]),
+        0,
+        round(0.05 * R.counts_per_m[1]),
+        round(1e-3 * R.counts_per_m[1]),
+    ]
 
 
 @settings(max_examples=60, deadline=None)

@@ -57,8 +57,7 @@ def test_steering_pitch_and_yaw_directions():
 
 def test_composed_moves_equal_the_direct_move():
     """Growth, cycling, steering and extension compose to the direct move; counts add exactly."""
-    m = (modes.eversion_growth(R, H, 0.1)
-         .then(modes.cycling(R, modes.eversion_growth(R, H, 0.1).end, -0.04)))
+    m = modes.eversion_growth(R, H, 0.1).then(modes.cycling(R, modes.eversion_growth(R, H, 0.1).end, -0.04))
     m = m.then(modes.steering(R, m.end, 0.1, -0.05))
     m = m.then(modes.body_extension(R, m.end, 0.05))
     direct = modes.move_to(R, H, m.end)

@@ -25,14 +25,38 @@ def _math_where(cond, a, b):
 
 
 _MATH = SimpleNamespace(
-    name="math", sqrt=math.sqrt, sin=math.sin, cos=math.cos, tan=math.tan, atan2=math.atan2,
-    acos=math.acos, exp=math.exp, log=math.log, fmax=max, fmin=min, fabs=abs,
-    where=_math_where, pi=math.pi, tanh=math.tanh,
+    name="math",
+    sqrt=math.sqrt,
+    sin=math.sin,
+    cos=math.cos,
+    tan=math.tan,
+    atan2=math.atan2,
+    acos=math.acos,
+    exp=math.exp,
+    log=math.log,
+    fmax=max,
+    fmin=min,
+    fabs=abs,
+    where=_math_where,
+    pi=math.pi,
+    tanh=math.tanh,
 )
 _NUMPY = SimpleNamespace(
-    name="numpy", sqrt=np.sqrt, sin=np.sin, cos=np.cos, tan=np.tan, atan2=np.arctan2,
-    acos=np.arccos, exp=np.exp, log=np.log, fmax=np.maximum, fmin=np.minimum, fabs=np.abs,
-    where=np.where, pi=math.pi, tanh=np.tanh,
+    name="numpy",
+    sqrt=np.sqrt,
+    sin=np.sin,
+    cos=np.cos,
+    tan=np.tan,
+    atan2=np.arctan2,
+    acos=np.arccos,
+    exp=np.exp,
+    log=np.log,
+    fmax=np.maximum,
+    fmin=np.minimum,
+    fabs=np.abs,
+    where=np.where,
+    pi=math.pi,
+    tanh=np.tanh,
 )
 _CASADI: list[SimpleNamespace] = []
 
@@ -41,11 +65,25 @@ def _casadi_ops() -> SimpleNamespace:
     if not _CASADI:
         import casadi as ca
 
-        _CASADI.append(SimpleNamespace(
-            name="casadi", sqrt=ca.sqrt, sin=ca.sin, cos=ca.cos, tan=ca.tan, atan2=ca.atan2,
-            acos=ca.acos, exp=ca.exp, log=ca.log, fmax=ca.fmax, fmin=ca.fmin, fabs=ca.fabs,
-            where=ca.if_else, pi=math.pi, tanh=ca.tanh,
-        ))
+        _CASADI.append(
+            SimpleNamespace(
+                name="casadi",
+                sqrt=ca.sqrt,
+                sin=ca.sin,
+                cos=ca.cos,
+                tan=ca.tan,
+                atan2=ca.atan2,
+                acos=ca.acos,
+                exp=ca.exp,
+                log=ca.log,
+                fmax=ca.fmax,
+                fmin=ca.fmin,
+                fabs=ca.fabs,
+                where=ca.if_else,
+                pi=math.pi,
+                tanh=ca.tanh,
+            )
+        )
     return _CASADI[0]
 
 

@@ -91,8 +91,9 @@ def collapse_margin(robot: RobotSpec, body_pressure_pa, span_m, tip_mass_kg=0.0,
     return mw - base_moment(weight_per_length(robot), span_m, tip_mass_kg, launch_rad)
 
 
-def max_unsupported_span(robot: RobotSpec, body_pressure_pa: float, tip_mass_kg: float = 0.0,
-                         launch_rad: float = 0.0) -> float:
+def max_unsupported_span(
+    robot: RobotSpec, body_pressure_pa: float, tip_mass_kg: float = 0.0, launch_rad: float = 0.0
+) -> float:
     """Longest unsupported span [m] before wrinkling (positive root of the moment balance);
     infinite when the body points straight up."""
     c = math.cos(launch_rad)
@@ -121,8 +122,10 @@ def unsupported_span(body_length_m: float, support_at_m: float | None = None) ->
 def check_pressure(robot: RobotSpec, channel: str, pressure_pa: float, field: str = "") -> float:
     """A pressure within the channel's range (and above the eversion threshold for the body)."""
     if channel not in robot.pressure:
-        raise InvalidInputError(f"pressure channel {channel!r} is not on robot {robot.name!r}: "
-                                f"known channels are {', '.join(robot.pressure)}")
+        raise InvalidInputError(
+            f"pressure channel {channel!r} is not on robot {robot.name!r}: "
+            f"known channels are {', '.join(robot.pressure)}"
+        )
     c = robot.pressure[channel]
     name = field or f"{channel} pressure"
     lo = max(c.min_pa, robot.eversion_threshold_pa) if channel == "body" else c.min_pa
@@ -188,7 +191,8 @@ def load_coupling(path: str = "builtin") -> Coupling:
         stiffness=Cubic.pchip([x * KPA for x in ps], [v * 1e3 for v in k]),
         pullout_enclosure=Cubic.pchip([x * KPA for x in pp], enc),
         pullout_fingertip=Cubic.pchip([x * KPA for x in pp], tip),
-        estimate=bool(d.get("estimate", False)), source=where,
+        estimate=bool(d.get("estimate", False)),
+        source=where,
     )
 
 

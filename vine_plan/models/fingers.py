@@ -18,7 +18,7 @@ import itertools
 import math
 import tomllib
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import NamedTuple
 
@@ -139,7 +139,8 @@ class FingerDesign:
         if bending_rad > self.bending(hi) + 1e-12:
             raise InvalidInputError(
                 f"bending {bending_rad / DEG:.1f} deg is beyond finger {self.name} "
-                f"(at most {self.bending(hi) / DEG:.1f} deg at {hi / KPA:g} kPa)")
+                f"(at most {self.bending(hi) / DEG:.1f} deg at {hi / KPA:g} kPa)"
+            )
         return float(brentq(lambda p: self.bending(p) - bending_rad, lo, hi, xtol=1e-9))
 
     def to_toml(self) -> str:
@@ -147,12 +148,20 @@ class FingerDesign:
         import tomli_w
 
         d = {
-            "schema": FINGER_SCHEMA, "name": self.name, "length_mm": round(self.length_m / MM, 9),
-            "pleats": self.pleats, "estimate": self.estimate, "source": self.source,
-            "bending": {"pressure_kpa": [round(p / KPA, 9) for p in self.pressure_pa],
-                        "angle_deg": [round(a / DEG, 9) for a in self.bending_rad]},
-            "blocking_force": {"pressure_kpa": [round(p / KPA, 9) for p in self.force_pressure_pa],
-                               "force_n": [round(f, 9) for f in self.force_n]},
+            "schema": FINGER_SCHEMA,
+            "name": self.name,
+            "length_mm": round(self.length_m / MM, 9),
+            "pleats": self.pleats,
+            "estimate": self.estimate,
+            "source": self.source,
+            "bending": {
+                "pressure_kpa": [round(p / KPA, 9) for p in self.pressure_pa],
+                "angle_deg": [round(a / DEG, 9) for a in self.bending_rad],
+            },
+            "blocking_force": {
+                "pressure_kpa": [round(p / KPA, 9) for p in self.force_pressure_pa],
+                "force_n": [round(f, 9) for f in self.force_n],
+            },
         }
         if self.fit_residual:
             d["fit_residual"] = dict(self.fit_residual)
@@ -167,8 +176,13 @@ def check_monotone_table(where: str, xname: str, xs, yname: str, ys, yunit: str)
     if any(b <= a for a, b in itertools.pairwise(xs)) or xs[0] < 0:
         raise field_error(where, xname, xs, "must be >= 0 and strictly increasing [kPa]")
     if any(b < a for a, b in itertools.pairwise(ys)):
-        raise field_error(where, yname, ys, f"must be non-decreasing with pressure [{yunit}] "
-                          "(a monotone curve; fit noisy data with `vine-plan calibrate finger`)")
+        raise field_error(
+            where,
+            yname,
+            ys,
+            f"must be non-decreasing with pressure [{yunit}] "
+            "(a monotone curve; fit noisy data with `vine-plan calibrate finger`)",
+        )
     if ys[0] < 0:
         raise field_error(where, yname, ys, f"must be >= 0 [{yunit}]")
 
@@ -179,8 +193,11 @@ def _table(r: dict, where: str, key: str, xkey: str, ykey: str, yunit: str):
         raise field_error(where, key, t, "missing table: add it")
     xs, ys = t.get(xkey), t.get(ykey)
     for name, v in ((xkey, xs), (ykey, ys)):
-        if not isinstance(v, list) or len(v) < 2 or not all(
-                isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) for a in v):
+        if (
+            not isinstance(v, list)
+            or len(v) < 2
+            or not all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) for a in v)
+        ):
             raise field_error(where, f"{key}.{name}", v, "must be a list of at least 2 finite numbers")
     check_monotone_table(where, f"{key}.{xkey}", xs, f"{key}.{ykey}", ys, yunit)
     return xs, ys
@@ -200,31 +217,32 @@ def parse_finger(data: dict, where: str = "<finger>") -> FingerDesign:
     bp, ba = _table(data, where, "bending", "pressure_kpa", "angle_deg", "deg")
     fp, ff = _table(data, where, "blocking_force", "pressure_kpa", "force_n", "N")
     return FingerDesign(
-        name=name, length_m=float(length) * MM, pleats=pleats,
-        pressure_pa=tuple(float(p) * KPA for p in bp), bending_rad=tuple(float(a) * DEG for a in ba),
-        force_pressure_pa=tuple(float(p) * KPA for p in fp), force_n=tuple(float(f) for f in ff),
-        estimate=bool(data.get("estimate", False)), source=str(data.get("source", "")),
+        name=name,
+        length_m=float(length) * MM,
+        pleats=pleats,
+        pressure_pa=tuple(float(p) * KPA for p in bp),
+        bending_rad=tuple(float(a) * DEG for a in ba),
+        force_pressure_pa=tuple(float(p) * KPA for p in fp),
+        force_n=tuple(float(f) for f in ff),
+        estimate=bool(data.get("estimate", False)),
+        source=str(data.get("source", "")),
         fit_residual=dict(data.get("fit_residual", {})),
     )
 
 
-_CACHE: dict[str, FingerDesign] = {}
-
-
 def load_finger(design: str | Path, relative_to: Path | None = None) -> FingerDesign:
-    """Load a finger design by built-in name or file path (built-ins cached)."""
-    key = str(design)
-    if key in _CACHE:
-        return _CACHE[key]
-    path = resolve_finger_design(key, relative_to)
+    """Load a finger design by built-in name or file path (cached per file and modification time)."""
+    path = resolve_finger_design(str(design), relative_to).resolve()
+    return _load_finger_file(str(path), path.stat().st_mtime_ns)
+
+
+@lru_cache(maxsize=64)
+def _load_finger_file(path: str, _mtime_ns: int) -> FingerDesign:
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise InvalidInputError(f"{path}: not valid TOML: {e}") from e
-    f = parse_finger(data, str(path))
-    if relative_to is None and Path(key).name == key:
-        _CACHE[key] = f
-    return f
+    return parse_finger(data, path)
 
 
 def finger_of(robot, finger_set: str) -> FingerDesign:
@@ -243,8 +261,11 @@ def _sinc(u):
     o = ops(u)
     small = o.fabs(u) < 1e-4
     us = o.where(small, 1.0, u) if o.name != "math" else (1.0 if small else u)
-    return o.where(small, 1.0 - u * u / 6.0, o.sin(us) / us) if o.name != "math" else (
-        1.0 - u * u / 6.0 if small else math.sin(u) / u)
+    return (
+        o.where(small, 1.0 - u * u / 6.0, o.sin(us) / us)
+        if o.name != "math"
+        else (1.0 - u * u / 6.0 if small else math.sin(u) / u)
+    )
 
 
 def arc_point(x0, y0, heading0, curvature, s):
@@ -265,7 +286,12 @@ def centerline(design: FingerDesign, pressure_pa, x0=0.0, y0=0.0, heading0=math.
     p = np.asarray(pressure_pa, dtype=float)[..., None]
     s = np.linspace(0.0, design.length_m, n)
     kappa = design.curvature(p)
-    x, y, _ = arc_point(np.asarray(x0, float)[..., None], np.asarray(y0, float)[..., None],
-                        np.asarray(heading0, float)[..., None], kappa, s)
+    x, y, _ = arc_point(
+        np.asarray(x0, float)[..., None],
+        np.asarray(y0, float)[..., None],
+        np.asarray(heading0, float)[..., None],
+        kappa,
+        s,
+    )
     x, y = np.broadcast_arrays(x, y)
     return np.stack([x, y], axis=-1)

@@ -61,8 +61,15 @@ class PairConfig(NamedTuple):
     """The fingertip turned past the collision limit, shape (M,) bool."""
 
 
-def pair_config(design: FingerDesign, torus_radius_m: float, pressure_pa, toroid_rad, offset_rad: float,
-                n: int = CENTERLINE_POINTS, collision_limit_rad: float = COLLISION_LIMIT_RAD) -> PairConfig:
+def pair_config(
+    design: FingerDesign,
+    torus_radius_m: float,
+    pressure_pa,
+    toroid_rad,
+    offset_rad: float,
+    n: int = CENTERLINE_POINTS,
+    collision_limit_rad: float = COLLISION_LIMIT_RAD,
+) -> PairConfig:
     """Evaluate the right finger at broadcast configurations (flattened to M)."""
     p, t = np.broadcast_arrays(np.asarray(pressure_pa, float), np.asarray(toroid_rad, float))
     p, t = p.ravel(), t.ravel()
@@ -71,7 +78,9 @@ def pair_config(design: FingerDesign, torus_radius_m: float, pressure_pa, toroid
     heading = h0 + design.bending(p)
     bend = design.bending(p)
     return PairConfig(
-        points=pts, tip=pts[:, -1, :], tip_heading=heading,
+        points=pts,
+        tip=pts[:, -1, :],
+        tip_heading=heading,
         enclosing=enclosure_margin(t, bend, offset_rad) > 0,
         crossing=pts[:, :, 0].min(axis=1) < -1e-12,
         collided=heading - math.pi / 2 > collision_limit_rad,
@@ -110,9 +119,16 @@ def _largest_clear_radius(points, y_top, rt, tol_m: float):
     return np.where(y_top >= 0, lo, np.nan)
 
 
-def max_enclosable_radius(design: FingerDesign, torus_radius_m: float, pressure_pa, toroid_rad,
-                          offset_rad: float, tol_m: float = 1e-5, n: int = CENTERLINE_POINTS,
-                          collision_limit_rad: float = COLLISION_LIMIT_RAD) -> np.ndarray:
+def max_enclosable_radius(
+    design: FingerDesign,
+    torus_radius_m: float,
+    pressure_pa,
+    toroid_rad,
+    offset_rad: float,
+    tol_m: float = 1e-5,
+    n: int = CENTERLINE_POINTS,
+    collision_limit_rad: float = COLLISION_LIMIT_RAD,
+) -> np.ndarray:
     """Largest enclosable cylinder radius [m] at each (pressure, toroid) pair (broadcast),
     NaN where nothing can be enclosed; vectorized. Shape: the broadcast shape."""
     shape = np.broadcast_shapes(np.shape(pressure_pa), np.shape(toroid_rad))
@@ -133,8 +149,14 @@ class BestEnclosure(NamedTuple):
     """What ends the feasible band there: ``enclosure``, ``extraction`` or ``torus``."""
 
 
-def best_enclosable_radius(design: FingerDesign, torus_radius_m: float, pressure_pa: float, offset_rad: float,
-                           step_rad: float = 1 * DEG, tol_rad: float = 1e-4) -> BestEnclosure:
+def best_enclosable_radius(
+    design: FingerDesign,
+    torus_radius_m: float,
+    pressure_pa: float,
+    offset_rad: float,
+    step_rad: float = 1 * DEG,
+    tol_rad: float = 1e-4,
+) -> BestEnclosure:
     """Largest enclosable radius over toroid angle at a pressure: a grid finds the best cell,
     bisection then finds the upper edge of its feasible band (the diameter grows with toroid
     angle inside a band, so the best is at the edge)."""
@@ -157,9 +179,16 @@ def best_enclosable_radius(design: FingerDesign, torus_radius_m: float, pressure
     return BestEnclosure(best, lo, limit)
 
 
-def max_enclosable_radius_scan(design: FingerDesign, torus_radius_m: float, pressure_pa: float,
-                               toroid_rad: float, offset_rad: float, radii_m, n: int = CENTERLINE_POINTS,
-                               collision_limit_rad: float = COLLISION_LIMIT_RAD) -> float:
+def max_enclosable_radius_scan(
+    design: FingerDesign,
+    torus_radius_m: float,
+    pressure_pa: float,
+    toroid_rad: float,
+    offset_rad: float,
+    radii_m,
+    n: int = CENTERLINE_POINTS,
+    collision_limit_rad: float = COLLISION_LIMIT_RAD,
+) -> float:
     """Brute-force reference: the largest radius of ``radii_m`` that satisfies every condition,
     each checked on a fine grid of centre heights; NaN if none."""
     c = pair_config(design, torus_radius_m, pressure_pa, toroid_rad, offset_rad, n, collision_limit_rad)
@@ -180,11 +209,18 @@ def max_enclosable_radius_scan(design: FingerDesign, torus_radius_m: float, pres
     return best
 
 
-def collision_pressure(design: FingerDesign, torus_radius_m: float, toroid_rad: float, offset_rad: float,
-                       max_pressure_pa: float, tol_pa: float = 1.0,
-                       collision_limit_rad: float = COLLISION_LIMIT_RAD) -> float:
+def collision_pressure(
+    design: FingerDesign,
+    torus_radius_m: float,
+    toroid_rad: float,
+    offset_rad: float,
+    max_pressure_pa: float,
+    tol_pa: float = 1.0,
+    collision_limit_rad: float = COLLISION_LIMIT_RAD,
+) -> float:
     """Lowest pressure [Pa] at which the pair crosses or collides at a toroid angle; NaN if never
     up to ``max_pressure_pa``."""
+
     def closed(p):
         c = pair_config(design, torus_radius_m, p, toroid_rad, offset_rad, collision_limit_rad=collision_limit_rad)
         return bool(c.crossing[0] or c.collided[0])
@@ -200,8 +236,14 @@ def collision_pressure(design: FingerDesign, torus_radius_m: float, toroid_rad: 
     return hi
 
 
-def min_closable_radius(design: FingerDesign, torus_radius_m: float, toroid_rad: float, offset_rad: float,
-                        max_pressure_pa: float, tol_m: float = 1e-5) -> float:
+def min_closable_radius(
+    design: FingerDesign,
+    torus_radius_m: float,
+    toroid_rad: float,
+    offset_rad: float,
+    max_pressure_pa: float,
+    tol_m: float = 1e-5,
+) -> float:
     """Smallest object radius [m] the pair closes on at a toroid angle before the fingertips
     cross (interdigitation): the pocket left between fingers and torus at the collision
     pressure (or at full pressure if they never meet). A smaller object is never squeezed."""
@@ -239,8 +281,14 @@ def torsional_capacity(mu, patch_radius_m, fn):
     return 2.0 / 3.0 * mu * patch_radius_m * fn
 
 
-def contact_on_cylinder(design: FingerDesign, torus_radius_m: float, pressure_pa: float, toroid_rad: float,
-                        offset_rad: float, center_y_m: float):
+def contact_on_cylinder(
+    design: FingerDesign,
+    torus_radius_m: float,
+    pressure_pa: float,
+    toroid_rad: float,
+    offset_rad: float,
+    center_y_m: float,
+):
     """Normalized (F_n, F_t) of the right fingertip's unit force on a cylinder centred at
     (0, center_y_m) touched at the fingertip (Fig. 5E(ii))."""
     x, y, h = fingertip(design, torus_radius_m, toroid_rad, pressure_pa, offset_rad)
@@ -269,8 +317,7 @@ def _torus_arc(rt: float, theta_from: float, theta_to: float, k: int = 12) -> np
     return np.column_stack([rt - rt * np.cos(th), rt * np.sin(th)])
 
 
-def reachable_workspace(design: FingerDesign, torus_radius_m: float, offset_rad: float, pressures_pa,
-                        toroids_rad):
+def reachable_workspace(design: FingerDesign, torus_radius_m: float, offset_rad: float, pressures_pa, toroids_rad):
     """Union over pressures and toroid sweeps of the regions bounded by consecutive finger
     centerlines and their base arcs, both fingers (S11), less the robot's own body. A
     shapely geometry [m]."""
@@ -287,8 +334,7 @@ def reachable_workspace(design: FingerDesign, torus_radius_m: float, offset_rad:
     return shapely.union_all(polys).difference(body_region(torus_radius_m))
 
 
-def enclosure_workspace(design: FingerDesign, torus_radius_m: float, offset_rad: float, pressures_pa,
-                        toroids_rad):
+def enclosure_workspace(design: FingerDesign, torus_radius_m: float, offset_rad: float, pressures_pa, toroids_rad):
     """Union of the regions bounded by both centerlines and the torus bases over the
     enclosure-compatible configurations (Fig. 5D(ii), S11). A shapely geometry [m]."""
     import shapely

@@ -138,8 +138,11 @@ def travel_xyz(geom: Geometry, p0, zeta0, p1, zeta1):
     the shape drift is ΔS = ½(ΔL_tail − mean ΔL_W) (S18); the cycling correction
     c = ζ1 − (ζ0 + ΔS) (S20–S21) is added to the tail and taken from each wall (S22–S23).
     """
-    s0 = spans_xyz(geom, *p0)
-    s1 = spans_xyz(geom, *p1)
+    return travel_from_spans(spans_xyz(geom, *p0), zeta0, spans_xyz(geom, *p1), zeta1)
+
+
+def travel_from_spans(s0, zeta0, s1, zeta1):
+    """Travel from spans already computed at both ends (the core of :func:`travel_xyz`)."""
     dl = [b - a for a, b in zip(s0, s1, strict=True)]
     mean_w = (dl[1] + dl[2] + dl[3] + dl[4]) / 4.0
     shape_drift = 0.5 * (dl[0] - mean_w)
@@ -178,8 +181,9 @@ def membrane_point_xyz(geom: Geometry, px, py, pz, zeta, phi: float):
     # torus (S26–S27): C_tip = G + ½ R C, e1 = unit(G − C_tip) = −R C / R_body, e2 = n_E
     th = o.fmin(o.fmax((s - lt) / rt, 0.0), math.pi)
     ct, st = o.cos(th), o.sin(th)
-    tor = tuple(g + 0.5 * rc + rt * (-ct * rc / rb + st * n)
-                for g, rc, n in ((gx, rcx, nx), (gy, rcy, ny), (gz, rcz, nz)))
+    tor = tuple(
+        g + 0.5 * rc + rt * (-ct * rc / rb + st * n) for g, rc, n in ((gx, rcx, nx), (gy, rcy, ny), (gz, rcz, nz))
+    )
     # wall (S28)
     tau = o.fmin(o.fmax((s - lt - ltor) / lw, 0.0), 1.0)
     wall = ((1 - tau) * dx + tau * bx, (1 - tau) * dy + tau * by, (1 - tau) * dz)
@@ -285,8 +289,9 @@ def workspace_violations(robot: RobotSpec, tip_m) -> list[str]:
     longest = float(walls.max()) + robot.torus_radius_m
     shortest = float(walls.min()) + robot.torus_radius_m
     if longest > robot.deployable_length_m + 1e-12:
-        out.append(f"body length {longest / MM:.1f} mm exceeds the deployable length "
-                   f"{robot.deployable_length_m / MM:.1f} mm")
+        out.append(
+            f"body length {longest / MM:.1f} mm exceeds the deployable length {robot.deployable_length_m / MM:.1f} mm"
+        )
     if shortest < robot.min_length_m - 1e-12:
         out.append(f"body length {shortest / MM:.1f} mm is below the minimum {robot.min_length_m / MM:.1f} mm")
     return out

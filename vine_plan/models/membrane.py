@@ -48,14 +48,18 @@ def inventory_violations(robot: RobotSpec, inv: Inventory) -> list[str]:
     """Why an inventory is impossible: spool empty, a reservoir empty or overfull."""
     out = []
     if inv.spool_m < -1e-9:
-        out.append(f"out of membrane on the tail spool: needs {-inv.spool_m / MM:.1f} mm more than "
-                   f"the {robot.spool_stock_m / MM:.1f} mm stored at home")
+        out.append(
+            f"out of membrane on the tail spool: needs {-inv.spool_m / MM:.1f} mm more than "
+            f"the {robot.spool_stock_m / MM:.1f} mm stored at home"
+        )
     for i, r in enumerate(inv.reservoir_m, start=1):
         if r < -1e-9:
             out.append(f"wall reservoir w{i} is empty: needs {-r / MM:.1f} mm more membrane")
         elif r > robot.reservoir_capacity_m + 1e-9:
-            out.append(f"wall reservoir w{i} overfull: {r / MM:.1f} mm exceeds the capacity "
-                       f"{robot.reservoir_capacity_m / MM:.1f} mm")
+            out.append(
+                f"wall reservoir w{i} overfull: {r / MM:.1f} mm exceeds the capacity "
+                f"{robot.reservoir_capacity_m / MM:.1f} mm"
+            )
     return out
 
 
@@ -68,8 +72,11 @@ def tool_region(robot: RobotSpec, state: TipState, offset_m: float, azimuth_rad:
     """Where a material point is: ``spool``, ``tail``, ``torus``, ``wall`` or ``reservoir``."""
     g = Geometry.of(robot)
     half = robot.torus_length_m / 2.0
-    lt = float(np.linalg.norm(np.asarray(state.tip_m) - robot.torus_radius_m * _unit(state.tip_m)
-                              - np.asarray(robot.tail_anchor_m)))
+    lt = float(
+        np.linalg.norm(
+            np.asarray(state.tip_m) - robot.torus_radius_m * _unit(state.tip_m) - np.asarray(robot.tail_anchor_m)
+        )
+    )
     if offset_m < -(lt + half):
         return "spool"
     if offset_m < -half:

@@ -49,12 +49,20 @@ class Move:
 
     def then(self, other: Move) -> Move:
         """Compose: this move followed by ``other`` (which must start where this one ends)."""
-        if not (np.allclose(self.end.tip_m, other.start.tip_m, atol=1e-12)
-                and abs(self.end.zeta_m - other.start.zeta_m) < 1e-12):
-            raise InvalidInputError(f"cannot compose {self.mode} with {other.mode}: it does not start "
-                                    "where the first move ends")
-        return Move(f"{self.mode}+{other.mode}", self.start, other.end,
-                    self.travel_m + other.travel_m, self.counts + other.counts)
+        if not (
+            np.allclose(self.end.tip_m, other.start.tip_m, atol=1e-12)
+            and abs(self.end.zeta_m - other.start.zeta_m) < 1e-12
+        ):
+            raise InvalidInputError(
+                f"cannot compose {self.mode} with {other.mode}: it does not start where the first move ends"
+            )
+        return Move(
+            f"{self.mode}+{other.mode}",
+            self.start,
+            other.end,
+            self.travel_m + other.travel_m,
+            self.counts + other.counts,
+        )
 
 
 def move_to(robot: RobotSpec, start: TipState, target: TipState, mode: str = "move") -> Move:
@@ -81,13 +89,18 @@ def _shape_drift(robot: RobotSpec, start: TipState, tip_m) -> tuple[float, float
     return float(dl[0]), mean_w, 0.5 * (float(dl[0]) - mean_w)
 
 
+def walls_held_zeta(robot: RobotSpec, state: TipState, tip_m) -> float:
+    """Membrane offset reached when the tip moves to ``tip_m`` with the walls held on average
+    (eversion, or inversion by the tail): the cycling c = mean ΔL_W makes mean d_W = 0."""
+    _, mean_w, drift = _shape_drift(robot, state, tip_m)
+    return state.zeta_m + drift + mean_w
+
+
 def eversion_growth(robot: RobotSpec, state: TipState, length_m: float) -> Move:
     """Advance the tip by ``length_m`` along its direction with the walls held on average:
     the tail pays out about twice the growth and the tip material moves outward."""
     tip = state.tip_m + length_m * _direction(state)
-    _, mean_w, drift = _shape_drift(robot, state, tip)
-    zeta = state.zeta_m + drift + mean_w  # cycling c = mean ΔL_W makes mean d_W = 0
-    return move_to(robot, state, TipState(tip, zeta), "eversion_growth")
+    return move_to(robot, state, TipState(tip, walls_held_zeta(robot, state, tip)), "eversion_growth")
 
 
 def wall_retraction(robot: RobotSpec, state: TipState, length_m: float) -> Move:

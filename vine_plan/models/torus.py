@@ -60,8 +60,9 @@ def fingertip(design: FingerDesign, torus_radius_m: float, toroid_rad, pressure_
     return arc_point(x0, y0, h0, design.curvature(pressure_pa), design.length_m)
 
 
-def finger_centerline(design: FingerDesign, torus_radius_m: float, toroid_rad, pressure_pa, offset_rad,
-                      n: int = 32) -> np.ndarray:
+def finger_centerline(
+    design: FingerDesign, torus_radius_m: float, toroid_rad, pressure_pa, offset_rad, n: int = 32
+) -> np.ndarray:
     """Right finger centerline in the cross-section, shape (..., n, 2) [m] (numeric)."""
     x0, y0, h0 = finger_base(torus_radius_m, np.asarray(toroid_rad, float), offset_rad)
     return centerline(design, pressure_pa, x0, y0, h0, n)
@@ -98,8 +99,9 @@ def cross_section_to_base(robot: RobotSpec, state: TipState, azimuth_rad: float,
     return g + xy[..., :1] * u + xy[..., 1:2] * n
 
 
-def finger_set_pose(robot: RobotSpec, state: TipState, finger_set: str, pressure_pa: float,
-                    n: int = 32) -> FingerSetPose:
+def finger_set_pose(
+    robot: RobotSpec, state: TipState, finger_set: str, pressure_pa: float, n: int = 32
+) -> FingerSetPose:
     """Where a robot's finger set is, in the base frame, at a state and finger pressure."""
     tool = robot.tool(finger_set)
     design = finger_of(robot, finger_set)
@@ -107,9 +109,10 @@ def finger_set_pose(robot: RobotSpec, state: TipState, finger_set: str, pressure
     theta = toroid_angle(rt, float(state.zeta_m) + tool.material_m)
     check_toroid(theta, f"toroid angle of {finger_set}")
     right = finger_centerline(design, rt, theta, pressure_pa, tool.anchor_offset_rad, n)
-    lines = np.stack([
-        cross_section_to_base(robot, state, tool.azimuth_rad, right),
-        cross_section_to_base(robot, state, tool.azimuth_rad + math.pi, right),
-    ])
+    lines = np.stack(
+        [
+            cross_section_to_base(robot, state, tool.azimuth_rad, right),
+            cross_section_to_base(robot, state, tool.azimuth_rad + math.pi, right),
+        ]
+    )
     return FingerSetPose(theta, lines[:, 0, :], lines[:, -1, :], lines)
-

@@ -1,0 +1,88 @@
+"""Object files: parsing, geometry and validation."""
+
+import math
+
+import numpy as np
+import pytest
+
+from vine_plan.errors import InvalidInputError
+from vine_plan.models.objects import check_object_outside_robot, load_object, parse_object
+from vine_plan.robot import default_robot
+
+
+def test_half_widths_follow_the_shape():
+    """Sphere: radius in every direction; cylinder: radius across, half-length along its axis."""
+    s = parse_object({"shape": "sphere", "diameter_mm": 50, "mass_g": 21, "position_mm": [0, 0, 500]})
+    assert s.half_width_m([1, 0, 0]) == pytest.approx(0.025)
+    c = parse_object(
+        {
+            "shape": "cylinder",
+            "diameter_mm": 20,
+            "length_mm": 100,
+            "axis": [0, 1, 0],
+            "mass_g": 10,
+            "position_mm": [0, 0, 500],
+        }
+    )
+    assert c.half_width_m([1, 0, 0]) == pytest.approx(0.01)
+    assert c.half_width_m([0, 1, 0]) == pytest.approx(0.05)
+    b = parse_object(
+        {"shape": "box", "size_mm": [10, 20, 30], "axis": [1, 0, 0], "mass_g": 10, "position_mm": [0, 0, 500]}
+    )
+    assert b.half_width_m([1, 0, 0]) == pytest.approx(0.005)
+    assert b.main_dimension_m == pytest.approx(0.03)
+
+
+@pytest.mark.parametrize(
+    ("change", "needle"),
+    [
+        ({"diameter_mm": None}, "diameter_mm = None: missing"),
+        ({"mass_g": -5}, "mass_g = -5: must be > 0"),
+        ({"friction": 0}, "friction = 0: must be > 0"),
+        ({"friction": float("nan")}, "friction = nan: must be a finite number"),
+        ({"shape": "torus"}, "shape = 'torus': must be one of cylinder, sphere, box"),
+        ({"position_mm": [0, 0]}, "position_mm = [0, 0]: must be a list of 3 finite numbers"),
+        ({"colour": "red"}, "colour = 'red': unknown field"),
+        ({"axis": [0, 0, 0]}, "must be a non-zero direction"),
+    ],
+)
+def test_bad_object_fields(change, needle):
+    """Missing dimension, negative mass, μ ≤ 0, unknown shape… give one-line errors naming the field."""
+    d = {
+        "shape": "cylinder",
+        "diameter_mm": 40,
+        "length_mm": 80,
+        "mass_g": 50,
+        "friction": 0.5,
+        "position_mm": [0, 0, 500],
+    }
+    for k, v in change.items():
+        if v is None:
+            d.pop(k)
+        else:
+            d[k] = v
+    with pytest.raises(InvalidInputError, match=needle.replace("[", r"\[").replace("]", r"\]")) as e:
+        parse_object(d, "obj.toml")
+    assert str(e.value).startswith("obj.toml: ") and "\n" not in str(e.value)
+
+
+def test_object_inside_the_robot_is_refused():
+    """An object whose centre lies within the body at the start is invalid input."""
+    r = default_robot()
+    o = parse_object({"shape": "sphere", "diameter_mm": 30, "mass_g": 10, "position_mm": [0, 0, 150]}, "o")
+    with pytest.raises(InvalidInputError, match="inside the robot's body"):
+        check_object_outside_robot(o, r, np.array(r.home_tip_m))
+    behind = parse_object({"shape": "sphere", "diameter_mm": 30, "mass_g": 10, "position_mm": [0, 0, -50]}, "o")
+    with pytest.raises(InvalidInputError, match="in front of the base plane"):
+        check_object_outside_robot(behind, r, np.array(r.home_tip_m))
+
+
+def test_problem_files_load():
+    """Every grasp problem file loads, with a paper source."""
+    from pathlib import Path
+
+    files = sorted(Path("problems/grasp").glob("*.toml"))
+    assert len(files) == 10
+    for f in files:
+        o = load_object(f)
+        assert "paper" in o.source and o.mass_kg > 0 and math.isfinite(o.friction)

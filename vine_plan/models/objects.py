@@ -1,0 +1,211 @@
+"""Objects to grasp: the object file (TOML, ``vine_plan.object/1``) and its grasp geometry.
+
+Shapes: ``cylinder`` (``diameter_mm``, ``length_mm``, ``axis``), ``sphere``
+(``diameter_mm``), ``box`` (``size_mm = [a, b, c]``, ``axis`` = direction of the first
+edge, the second edge ⟂ to it in the plane with the base z axis). Position is the
+geometric centre in the robot base frame; the centre of mass may be offset from it.
+
+For grasp geometry the object's cross-section in the finger plane is taken as a circle
+whose radius is the object's half-width along the fingers' lateral direction (its widest
+section between the fingers): exact for spheres and for cylinders across the finger
+plane, conservative otherwise (documented in ``docs/object_format.md``).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vine_plan.errors import InvalidInputError, field_error
+from vine_plan.units import GRAM, MM
+
+OBJECT_SCHEMA = "vine_plan.object/1"
+SHAPES = ("cylinder", "sphere", "box")
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """An object to grasp, validated, in SI units."""
+
+    name: str
+    """Object name."""
+    shape: str
+    """``cylinder``, ``sphere`` or ``box``."""
+    dims_m: tuple[float, ...]
+    """Cylinder (diameter, length); sphere (diameter,); box (a, b, c) [m]."""
+    mass_kg: float
+    """Mass [kg]."""
+    com_offset_m: tuple[float, float, float]
+    """Centre of mass minus geometric centre, base frame [m], shape (3,)."""
+    friction: float
+    """Friction coefficient between fingertips and object [-]."""
+    position_m: tuple[float, float, float]
+    """Geometric centre in the base frame [m], shape (3,)."""
+    axis: tuple[float, float, float]
+    """Unit axis of a cylinder or first box edge, base frame, shape (3,)."""
+    place_m: tuple[float, float, float] | None = None
+    """Where to put the object's centre down, base frame [m], or None."""
+    max_contact_force_n: float | None = None
+    """Largest fingertip force allowed on a fragile object [N], or None."""
+    source: str = ""
+    """Where the object comes from (paper table, figure)."""
+    expected: dict | None = None
+    """Optional expected outcome (for benchmark problems)."""
+
+    @property
+    def main_dimension_m(self) -> float:
+        """The main dimension of paper Table S2 (diameter, or largest box edge) [m]."""
+        return self.dims_m[0] if self.shape != "box" else max(self.dims_m)
+
+    @property
+    def bounding_radius_m(self) -> float:
+        """Radius of a sphere around the geometric centre that contains the object [m]."""
+        if self.shape == "sphere":
+            return self.dims_m[0] / 2
+        if self.shape == "cylinder":
+            return math.hypot(self.dims_m[0] / 2, self.dims_m[1] / 2)
+        return 0.5 * math.sqrt(sum(d * d for d in self.dims_m))
+
+    def _frame(self) -> np.ndarray:
+        a = np.asarray(self.axis, float)
+        ref = np.array([0.0, 0.0, 1.0]) if abs(a[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        b = np.cross(ref, a)
+        b /= np.linalg.norm(b)
+        return np.stack([a, b, np.cross(a, b)])
+
+    def half_width_m(self, direction) -> float:
+        """Half the object's extent along a unit direction (support function) [m]."""
+        d = np.asarray(direction, float)
+        d = d / np.linalg.norm(d)
+        if self.shape == "sphere":
+            return self.dims_m[0] / 2
+        if self.shape == "cylinder":
+            c = abs(float(np.dot(d, self.axis)))
+            return 0.5 * (c * self.dims_m[1] + math.sqrt(max(0.0, 1 - c * c)) * self.dims_m[0])
+        e = self._frame()
+        return 0.5 * float(sum(abs(np.dot(d, e[i])) * self.dims_m[i] for i in range(3)))
+
+
+def _vec(raw, where, field, n=3, unit="mm", nonzero=False):
+    if (
+        not isinstance(raw, list)
+        or len(raw) != n
+        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in raw)
+    ):
+        raise field_error(where, field, raw, f"must be a list of {n} finite numbers [{unit}]")
+    if nonzero and math.hypot(*raw) == 0:
+        raise field_error(where, field, raw, "must be a non-zero direction")
+    return tuple(float(v) for v in raw)
+
+
+def _num(d, key, where, unit, *, positive=True, default=...):
+    if key not in d:
+        if default is ...:
+            raise field_error(where, key, None, f"missing: this field is required [{unit}]")
+        return default
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise field_error(where, key, v, f"must be a finite number [{unit}]")
+    if positive and v <= 0:
+        raise field_error(where, key, v, f"must be > 0 [{unit}]")
+    if not positive and v < 0:
+        raise field_error(where, key, v, f"must be >= 0 [{unit}]")
+    return float(v)
+
+
+ALLOWED = {
+    "schema",
+    "name",
+    "shape",
+    "diameter_mm",
+    "length_mm",
+    "size_mm",
+    "mass_g",
+    "com_offset_mm",
+    "friction",
+    "position_mm",
+    "axis",
+    "place_mm",
+    "max_contact_force_n",
+    "source",
+    "expected",
+}
+
+
+def parse_object(d: dict, where: str = "<object>") -> ObjectSpec:
+    """Validate a parsed object table and build the ObjectSpec."""
+    unknown = sorted(set(d) - ALLOWED)
+    if unknown:
+        raise field_error(where, unknown[0], d[unknown[0]], f"unknown field; allowed: {', '.join(sorted(ALLOWED))}")
+    if d.get("schema", OBJECT_SCHEMA) != OBJECT_SCHEMA:
+        raise field_error(where, "schema", d.get("schema"), f"must be {OBJECT_SCHEMA!r}")
+    name = d.get("name", Path(where).stem)
+    shape = d.get("shape")
+    if shape not in SHAPES:
+        raise field_error(where, "shape", shape, f"must be one of {', '.join(SHAPES)}")
+    if shape == "cylinder":
+        dims = (_num(d, "diameter_mm", where, "mm"), _num(d, "length_mm", where, "mm"))
+    elif shape == "sphere":
+        dims = (_num(d, "diameter_mm", where, "mm"),)
+    else:
+        dims = _vec(d.get("size_mm"), where, "size_mm")
+        if min(dims) <= 0:
+            raise field_error(where, "size_mm", list(dims), "every edge must be > 0 [mm]")
+    mass = _num(d, "mass_g", where, "g")
+    friction = _num(d, "friction", where, "-", default=0.5)
+    com = _vec(d.get("com_offset_mm", [0, 0, 0]), where, "com_offset_mm")
+    pos = _vec(d.get("position_mm"), where, "position_mm")
+    axis = _vec(d.get("axis", [0, 1, 0]), where, "axis", unit="-", nonzero=True)
+    n = math.sqrt(sum(a * a for a in axis))
+    place = _vec(d["place_mm"], where, "place_mm") if "place_mm" in d else None
+    fmax = _num(d, "max_contact_force_n", where, "N", default=None)
+    return ObjectSpec(
+        name=str(name),
+        shape=shape,
+        dims_m=tuple(v * MM for v in dims),
+        mass_kg=mass * GRAM,
+        com_offset_m=tuple(v * MM for v in com),
+        friction=friction,
+        position_m=tuple(v * MM for v in pos),
+        axis=tuple(a / n for a in axis),
+        place_m=None if place is None else tuple(v * MM for v in place),
+        max_contact_force_n=fmax,
+        source=str(d.get("source", "")),
+        expected=dict(d["expected"]) if isinstance(d.get("expected"), dict) else None,
+    )
+
+
+def load_object(path: str | Path) -> ObjectSpec:
+    """Load and validate an object file."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise InvalidInputError(f"{p}: cannot read object file: {e.strerror}") from e
+    except tomllib.TOMLDecodeError as e:
+        raise InvalidInputError(f"{p}: not valid TOML: {e}") from e
+    return parse_object(data, str(p))
+
+
+def check_object_outside_robot(obj: ObjectSpec, robot, start_tip_m, where: str = "") -> None:
+    """Refuse an object whose centre lies behind the base plane or inside the robot's body at
+    the start (the body cylinder from the base to the tip, or the tip torus)."""
+    c = np.asarray(obj.position_m, float)
+    prefix = f"{where}: " if where else ""
+    shown = np.round(c / MM, 3).tolist()
+    if c[2] <= 0:
+        raise InvalidInputError(
+            f"{prefix}position_mm = {shown}: the object must lie in front of the base plane (z > 0)"
+        )
+    tip = np.asarray(start_tip_m, float)
+    t = float(np.dot(c, tip) / np.dot(tip, tip))
+    dist = float(np.linalg.norm(c - min(max(t, 0.0), 1.0) * tip))
+    if (t <= 1.0 and dist < robot.body_radius_m) or np.linalg.norm(c - tip) < robot.body_radius_m:
+        raise InvalidInputError(
+            f"{prefix}position_mm = {shown}: the object is inside the robot's body at the start (centre "
+            f"{dist / MM:.1f} mm from the body, radius {robot.body_radius_m / MM:.1f} mm); place it beyond the tip"
+        )

@@ -1,0 +1,1 @@
+"""Planning: the grasp NLP, contact forces, task sequences, timing."""
