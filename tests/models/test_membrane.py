@@ -63,3 +63,16 @@ def test_tool_past_the_rollers_is_infeasible():
     s = TipState(np.array(R.home_tip_m), 1.0)
     reasons = state_violations(R, s)
     assert any("past the wall rollers" in r for r in reasons)
+
+
+def test_feasible_mask_agrees_with_state_violations():
+    """The vectorized test accepts exactly the states that have no violation."""
+    rng = np.random.default_rng(3)
+    tips = np.column_stack([rng.uniform(-0.4, 0.4, 300), rng.uniform(-0.4, 0.4, 300), rng.uniform(-0.1, 1.2, 300)])
+    zetas = rng.uniform(-1.0, 1.5, 300)
+    from vine_plan.models.membrane import feasible_mask
+
+    mask = feasible_mask(R, tips, zetas)
+    ref = [not state_violations(R, TipState(t, z)) for t, z in zip(tips, zetas, strict=True)]
+    assert mask.tolist() == ref
+    assert 20 < mask.sum() < 280  # both outcomes are exercised

@@ -17,6 +17,7 @@ from vine_plan.models.kinematics import (
     Geometry,
     TipState,
     ik_travel,
+    spans,
     wall_span_xyz,
     workspace_violations,
 )
@@ -100,6 +101,31 @@ def tool_violations(robot: RobotSpec, state: TipState) -> list[str]:
         if tool_region(robot, state, z, t.azimuth_rad) == "reservoir":
             out.append(f"tool {t.name} at offset {z / MM:.1f} mm is past the wall rollers")
     return out
+
+
+def feasible_mask(robot: RobotSpec, tips_m, zetas_m) -> np.ndarray:
+    """Vectorized test of many states at once, shape (k,) bool; the same limits as
+    :func:`state_violations` (which gives the reasons for one state)."""
+    tips = np.atleast_2d(np.asarray(tips_m, float))
+    zetas = np.broadcast_to(np.asarray(zetas_m, float), (len(tips),))
+    r = np.linalg.norm(tips, axis=1)
+    ok = (tips[:, 2] > 0) & np.isfinite(r)
+    safe = np.where(ok[:, None], tips, np.array([0.0, 0.0, 1.0]))
+    bend = np.arccos(np.clip(safe[:, 2] / np.linalg.norm(safe, axis=1), -1, 1))
+    ok &= bend <= robot.max_bend_rad + 1e-12
+    s = spans(robot, safe)
+    walls = s[:, 1:] + robot.torus_radius_m
+    ok &= (walls.max(axis=1) <= robot.deployable_length_m + 1e-12) & (walls.min(axis=1) >= robot.min_length_m - 1e-12)
+    d = ik_travel(robot, TipState.home(robot), safe, zetas)
+    ok &= robot.spool_stock_m - d[:, 0] >= -1e-9
+    res = robot.reservoir_home_m - d[:, 1:]
+    ok &= np.all((res >= -1e-9) & (res <= robot.reservoir_capacity_m + 1e-9), axis=1)
+    g = Geometry.of(robot)
+    half = robot.torus_length_m / 2.0
+    for t in robot.tools:
+        lw = wall_span_xyz(g, safe[:, 0], safe[:, 1], safe[:, 2], t.azimuth_rad)
+        ok &= zetas + t.material_m <= half + lw
+    return ok
 
 
 def state_violations(robot: RobotSpec, state: TipState) -> list[str]:

@@ -15,7 +15,7 @@ import numpy as np
 
 from vine_plan.errors import InfeasibleError
 from vine_plan.models.kinematics import TipState, ik_travel, travel_to_counts
-from vine_plan.models.membrane import state_violations, tool_offsets
+from vine_plan.models.membrane import feasible_mask, state_violations, tool_offsets
 from vine_plan.plan import Plan, Segment
 from vine_plan.planning.timing import MOTOR_DT, PRESSURE_DT, Motion, ramp_duration, ramp_value, time_motion
 from vine_plan.robot import AXES, RobotSpec
@@ -59,7 +59,13 @@ class PlanBuilder:
         return ik_travel(self.robot, self.home, state.tip_m, state.zeta_m)
 
     def _check_along(self, kind: str, a: TipState, b: TipState) -> None:
-        for s in np.linspace(0.0, 1.0, CHECK_POINTS + 2)[1:]:
+        fr = np.linspace(0.0, 1.0, CHECK_POINTS + 2)[1:]
+        tips = a.tip_m[None, :] + fr[:, None] * (b.tip_m - a.tip_m)[None, :]
+        zetas = a.zeta_m + fr * (b.zeta_m - a.zeta_m)
+        ok = feasible_mask(self.robot, tips, zetas)
+        if ok.all():
+            return
+        for s in fr[~ok]:
             st = TipState(a.tip_m + s * (b.tip_m - a.tip_m), a.zeta_m + s * (b.zeta_m - a.zeta_m))
             reasons = state_violations(self.robot, st)
             if reasons:
@@ -131,22 +137,21 @@ class PlanBuilder:
         channels = tuple(self.robot.pressure)
         n_p = math.floor(self.t / PRESSURE_DT + 1e-9) + 1
         pt = np.arange(n_p) * PRESSURE_DT
+        pk = np.empty((n_p, len(channels)))
         current = dict(self.start_pressure)
-        pk = np.zeros((n_p, len(channels)))
-        bounds = [(t0, ramps) for t0, ramps in self._ramps] + [(math.inf, {})]
-        seg = 0
-        for i, ti in enumerate(pt):
-            while ti >= bounds[seg + 1][0] - 1e-9:
-                for ch, (_p0, p1, _r) in bounds[seg][1].items():
-                    current[ch] = p1
-                seg += 1
-            t0, ramps = bounds[seg]
+        bounds = [t0 for t0, _ in self._ramps] + [math.inf]
+        for k, (t0, ramps) in enumerate(self._ramps):
+            sl = (pt >= t0 - 1e-9) & (pt < bounds[k + 1] - 1e-9)
             for j, ch in enumerate(channels):
                 if ch in ramps:
                     p0, p1, rate = ramps[ch]
-                    pk[i, j] = float(ramp_value(p0, p1, rate, ti - t0))
+                    pk[sl, j] = ramp_value(p0, p1, rate, pt[sl] - t0)
+                    current[ch] = p1
                 else:
-                    pk[i, j] = current[ch]
+                    pk[sl, j] = current[ch]
+        last = pt >= bounds[-2] - 1e-9 if self._ramps else np.ones(n_p, bool)
+        for j, ch in enumerate(channels):  # the final sample holds every channel's last target
+            pk[last & (pt >= self.t - 1e-9), j] = current[ch]
         tip = np.array([[tt, *(p / MM)] for tt, p in self._tip])
         start_home = self._travel_home(self.start)
         start = _state_dict(self.robot, self.start, start_home)

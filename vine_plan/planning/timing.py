@@ -80,13 +80,10 @@ def _ruckig(dofs: int, delta, vmax, amax, jmax, min_duration: float = 0.0):
 def _sample(traj, duration: float):
     n = round(duration / MOTOR_DT)
     t = np.arange(n + 1) * MOTOR_DT
-    pos, vel, acc = [], [], []
-    for ti in t:
-        p, v, a = traj.at_time(min(float(ti), traj.duration))
-        pos.append(p)
-        vel.append(v)
-        acc.append(a)
-    return t, np.array(pos), np.array(vel), np.array(acc)
+    end = traj.duration
+    at = traj.at_time
+    samples = np.array([at(ti if ti < end else end) for ti in t.tolist()])  # (n+1, 3, dofs)
+    return t, samples[:, 0, :], samples[:, 1, :], samples[:, 2, :]
 
 
 def time_motion(robot: RobotSpec, delta_m, min_duration_s: float = 0.0) -> Motion:
