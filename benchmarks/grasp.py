@@ -71,12 +71,12 @@ def grid_search(nlp, prm):
     rt = robot.torus_radius_m
     c = prm.vector[:3]
     n = c / np.linalg.norm(c)
-    th = np.radians(np.arange(60, 181, 2.0))
-    pf = np.arange(nlp.lbx[4], nlp.ubx[4] + 1e-9, 2.0)
-    pb = np.arange(nlp.lbx[5], nlp.ubx[5] + 1e-9, 2.5)
+    th = np.radians(np.arange(60, 181, 3.0))
+    pf = np.arange(nlp.lbx[4], nlp.ubx[4] + 1e-9, 2.5)
+    pb = np.arange(nlp.lbx[5], nlp.ubx[5] + 1e-9, 5.0)
     r = prm.radius_m
     floor = math.sqrt(r * r + 2 * r * rt)
-    yc = floor + np.linspace(0.0, 0.12, 25)
+    yc = floor + np.linspace(0.0, 0.12, 15)
     T, PF, PB, YC = (a.ravel() for a in np.meshgrid(th, pf, pb, yc, indexing="ij"))
     zeta = (T - math.pi / 2) * rt - tool.material_m
     tips = c[None, :] - (YC - rt)[:, None] * n[None, :]
