@@ -342,6 +342,148 @@ def _print_grasp(s: dict) -> None:
     )
 
 
+FAULTS = ("heartbeat-loss", "drive-fault", "following-error", "operator-stop")
+
+
+def _parse_inject(items) -> list[tuple[str, float]]:
+    out = []
+    for item in items or []:
+        fault, _, at = item.partition("@")
+        if fault not in FAULTS:
+            raise InvalidInputError(f"--inject {item!r}: fault must be one of {', '.join(FAULTS)}")
+        try:
+            t = float(at)
+        except ValueError:
+            raise InvalidInputError(
+                f"--inject {item!r}: give the time as FAULT@SECONDS, e.g. drive-fault@2.5"
+            ) from None
+        if not math.isfinite(t) or t < 0:
+            raise InvalidInputError(f"--inject {item!r}: the time must be a finite number >= 0 [s]")
+        out.append((fault, t))
+    return out
+
+
+def cmd_run(args) -> int:
+    """Run a plan on a backend."""
+    from vine_plan.exec.backend import DryRunBackend, RealClock, SimBackend, VirtualClock
+    from vine_plan.exec.executor import ExecConfig, Executor, RunStatus, retime_rest
+    from vine_plan.exec.state import load_state, state_counts
+    from vine_plan.exec.twin import DriftModel, TwinConfig
+    from vine_plan.models.kinematics import TipState
+    from vine_plan.plan import load_plan
+
+    robot = _robot(args)
+    plan = load_plan(args.plan, robot)
+    injections = _parse_inject(args.inject)
+    if args.backend == "dry-run" and injections:
+        raise InvalidInputError("--inject needs --backend sim or canopen --simulate-drives")
+    if args.backend == "canopen" and injections and not args.simulate_drives:
+        raise InvalidInputError("--inject on real hardware is refused: add --simulate-drives for drills")
+    start = TipState(np.array(plan.start["tip_mm"]) * MM, plan.start["zeta_mm"] * MM)
+    counts0 = plan.motor_counts[0]
+    if args.resume:
+        if not args.state:
+            raise InvalidInputError("--resume needs --state FILE (where the last run stopped)")
+        st = load_state(args.state, robot)
+        if st is None:
+            raise InvalidInputError(f"--state {args.state}: no state file to resume from")
+        counts0 = state_counts(st)
+        done = int(st["completed_segments"])
+        if done >= len(plan.segments):
+            raise InvalidInputError(f"{args.state}: the plan already finished ({done} segments done)")
+        first = round(plan.segments[done].t_start_s / 0.01)
+        plan = retime_rest(robot, plan, first, counts0)
+    pressures = {k: v * 1e3 for k, v in plan.start["pressure_kpa"].items()}
+    twin_cfg = TwinConfig(drift=DriftModel(seed=args.seed, scale=args.drift_scale))
+    clock = RealClock()
+    if args.backend == "sim":
+        backend = SimBackend(robot, start, counts0, pressures, twin_cfg)
+        if args.fast:
+            clock = VirtualClock()
+    elif args.backend == "dry-run":
+        backend = DryRunBackend(counts0, pressures)
+        clock = VirtualClock()
+    else:
+        from vine_plan.exec.canopen import CanopenBackend
+
+        sim = None
+        if args.simulate_drives:
+            from vine_plan.exec.epos2_sim import SimulatedDrives
+
+            sim = SimulatedDrives(
+                robot,
+                start,
+                counts0,
+                pressures,
+                twin_cfg,
+                interface=args.interface,
+                channel=args.channel,
+                bitrate=args.bitrate,
+            )
+        backend = CanopenBackend(robot, args.interface, args.channel, args.bitrate, simulated=sim)
+    cfg = ExecConfig(closed_loop=args.closed_loop, pressure_policy=args.pressure_policy)
+    ex = Executor(robot, backend, cfg, clock=clock, log=args.log, state_path=args.state)
+    ex.injections = injections
+    bar = None
+    if not args.json and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(plan.motor_counts), unit="tick", desc=f"run ({backend.name})", leave=False)
+        ex.on_tick = lambda k, n: bar.update(k + 1 - bar.n)
+    try:
+        result = ex.run(plan)
+    finally:
+        if bar is not None:
+            bar.close()
+        backend.close()
+        ex.log.close()
+    s = result.summary()
+    s["backend"] = backend.name
+    if isinstance(backend, DryRunBackend):
+        s["frames"] = backend.frames
+    if args.json:
+        _print_json(s)
+    else:
+        rows = [
+            ("status", s["status"]),
+            ("reason", s["reason"] or "-"),
+            (
+                "where",
+                f"t = {s['t_s']:.2f} s, tick {s['tick']}, segment {s['segment']} {s['segment_kind']} "
+                f"{s['axis']}".strip()
+                if result.status is not RunStatus.SUCCEEDED
+                else "-",
+            ),
+            ("max following error", f"{s['max_following_error_mm']:.3f} mm"),
+            ("final tip error", "-" if s["final_tip_error_mm"] is None else f"{s['final_tip_error_mm']:.3f} mm"),
+            ("duration", f"{s['duration_s']:.2f} s (planned {s['planned_duration_s']:.2f} s)"),
+            (
+                "timing",
+                f"{s['late_ticks']} late ticks, lateness p50 {s['lateness_p50_ms']:.3f} ms, "
+                f"p99 {s['lateness_p99_ms']:.3f} ms",
+            ),
+            ("corrections", str(len(s["corrections"]))),
+        ]
+        if "frames" in s:
+            rows.append(("would send", ", ".join(f"{v} {k}" for k, v in s["frames"].items())))
+        for k, v in rows:
+            print(f"{k:<21}{v}")
+    return 0 if result.succeeded else 4
+
+
+def cmd_log_plot(args) -> int:
+    """Plot a run log."""
+    from vine_plan.exec.telemetry import read_log
+    from vine_plan.viz import run_figure, save_figure
+
+    save_figure(run_figure(read_log(args.file)), args.output)
+    if not args.json:
+        print(f"figure written to {args.output}")
+    else:
+        _print_json({"figure": args.output})
+    return 0
+
+
 # --------------------------------------------------------------------------------------
 
 
@@ -431,6 +573,41 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--plot", metavar="PNG", help="draw the grasp and the timelines")
     _add_json_opt(gr)
     gr.set_defaults(func=cmd_grasp)
+
+    run = sub.add_parser("run", help="run a plan on the digital twin, EPOS2 drives over CANopen, or dry")
+    run.add_argument("plan", help="plan file (JSON)")
+    _add_robot_opt(run)
+    run.add_argument("--backend", choices=("sim", "canopen", "dry-run"), default="sim")
+    run.add_argument(
+        "--interface", default="virtual", help="python-can interface (socketcan, pcan, kvaser, slcan, virtual)"
+    )
+    run.add_argument("--channel", default="vine_plan", help="python-can channel")
+    run.add_argument("--bitrate", type=int, default=1_000_000)
+    run.add_argument("--simulate-drives", action="store_true", help="simulated EPOS2 drives and I/O node on the bus")
+    run.add_argument("--log", metavar="FILE", help="telemetry, JSON Lines")
+    run.add_argument("--state", metavar="FILE", help="robot state file, saved after each segment")
+    run.add_argument("--resume", action="store_true", help="continue from the state file's measured positions")
+    run.add_argument("--closed-loop", action="store_true", help="correct the tip at segment ends from the tracker")
+    run.add_argument("--inject", action="append", metavar="FAULT@SECONDS", help=f"drill: one of {', '.join(FAULTS)}")
+    run.add_argument("--pressure-policy", choices=("hold", "vent"), default="hold", help="pressures after an abort")
+    run.add_argument("--seed", type=int, default=0, help="twin: drift seed")
+    run.add_argument(
+        "--drift-scale",
+        type=_finite,
+        default=1.0,
+        help="twin: scale of the calibrated membrane drift (0: ideal robot; default 1)",
+    )
+    run.add_argument("--fast", action="store_true", help="twin: run in virtual time instead of real time")
+    _add_json_opt(run)
+    run.set_defaults(func=cmd_run)
+
+    lg = sub.add_parser("log", help="run logs")
+    lsub = lg.add_subparsers(dest="log_command", required=True, parser_class=_Parser)
+    lp = lsub.add_parser("plot", help="plot a run log")
+    lp.add_argument("file")
+    lp.add_argument("-o", "--output", required=True, metavar="PNG")
+    _add_json_opt(lp)
+    lp.set_defaults(func=cmd_log_plot)
 
     cal = sub.add_parser("calibrate", help="calibrate models from measurements")
     csub = cal.add_subparsers(dest="calibrate_command", required=True, parser_class=_Parser)

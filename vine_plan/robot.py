@@ -47,6 +47,26 @@ class PressureChannel:
 
 
 @dataclass(frozen=True)
+class CanopenSpec:
+    """How the robot sits on its CAN bus (EPOS2 drives and a CiA 401 analog I/O node)."""
+
+    axis_node_ids: tuple[int, ...] = (1, 2, 3, 4, 5)
+    """Node IDs of the drives, axis order tail, w1..w4."""
+    io_node_id: int = 6
+    """Node ID of the analog I/O node for the pressure regulators."""
+    heartbeat_ms: int = 100
+    """Producer heartbeat time written to every node [ms]."""
+    analog_output_index: int = 0x6411
+    """CiA 401 analog output object (16-bit) for pressure setpoints."""
+    analog_input_index: int = 0x6401
+    """CiA 401 analog input object (16-bit) for measured pressures."""
+    pressure_subindex: tuple[tuple[str, int], ...] = (("body", 1), ("finger_a", 2), ("finger_b", 3))
+    """Subindex of each pressure channel in those objects."""
+    analog_counts_per_kpa: float = 100.0
+    """Analog scaling [counts/kPa]."""
+
+
+@dataclass(frozen=True)
 class Tool:
     """A tool mounted on the membrane: finger set, camera or payload slot."""
 
@@ -134,6 +154,8 @@ class RobotSpec:
     """Finger–body coupling data (stiffness, pull-out): ``builtin`` or a file path."""
     gravity_dir: tuple[float, float, float] = (0.0, -1.0, 0.0)
     """Unit direction of gravity in the base frame (default: body growing horizontally)."""
+    canopen: CanopenSpec = field(default_factory=CanopenSpec)
+    """CAN bus layout of the drives and the I/O node."""
     sources: dict[str, str] = field(default_factory=dict, compare=False)
     """Where each value comes from, keyed by field path (paper section or assumption)."""
     source_file: str = field(default="", compare=False)
@@ -230,6 +252,15 @@ class RobotSpec:
             "contact_patch_mm": mm(self.contact_patch_m),
             "coupling_file": self.coupling_file,
             "gravity_dir": list(self.gravity_dir),
+            "canopen": {
+                "axis_node_ids": list(self.canopen.axis_node_ids),
+                "io_node_id": self.canopen.io_node_id,
+                "heartbeat_ms": self.canopen.heartbeat_ms,
+                "analog_output_index": f"0x{self.canopen.analog_output_index:04X}",
+                "analog_input_index": f"0x{self.canopen.analog_input_index:04X}",
+                "pressure_subindex": dict(self.canopen.pressure_subindex),
+                "analog_counts_per_kpa": self.canopen.analog_counts_per_kpa,
+            },
             "sources": dict(self.sources),
         }
 
@@ -250,6 +281,8 @@ class RobotSpec:
                 v = {n: c.__dict__ for n, c in sorted(v.items())}
             elif k == "tools":
                 v = [t.__dict__ for t in v]
+            elif k == "canopen":
+                continue  # the bus layout does not change what a plan does
             out[k] = v
         return out
 
@@ -488,6 +521,41 @@ def parse_robot(data: dict, where: str = "<robot>", base_dir: Path | None = None
     if "body" not in channels:
         raise field_error(where, "pressure.body", None, "missing: the body pressure channel is required")
 
+    cr = top.sub("canopen", required=False)
+    cspec = CanopenSpec()
+    if cr.data:
+        ids = cr.vector("axis_node_ids", 5, "-", lo=1) if "axis_node_ids" in cr.data else cspec.axis_node_ids
+        io_id = cr.integer("io_node_id") if "io_node_id" in cr.data else cspec.io_node_id
+        all_ids = [int(i) for i in ids] + [io_id]
+        if any(i > 127 or i != int(i) for i in all_ids) or len(set(all_ids)) != 6:
+            raise field_error(
+                where,
+                "canopen.axis_node_ids",
+                list(ids),
+                "must be five distinct whole node IDs 1-127, all different from canopen.io_node_id",
+            )
+        sub_raw = dict(cspec.pressure_subindex)
+        if "pressure_subindex" in cr.data:
+            sr = cr.sub("pressure_subindex")
+            sub_raw = {ch: sr.integer(ch) for ch in channels}
+            sr.finish()
+        cspec = CanopenSpec(
+            axis_node_ids=tuple(int(i) for i in ids),
+            io_node_id=io_id,
+            heartbeat_ms=cr.integer("heartbeat_ms") if "heartbeat_ms" in cr.data else cspec.heartbeat_ms,
+            analog_output_index=cr.integer("analog_output_index")
+            if "analog_output_index" in cr.data
+            else cspec.analog_output_index,
+            analog_input_index=cr.integer("analog_input_index")
+            if "analog_input_index" in cr.data
+            else cspec.analog_input_index,
+            pressure_subindex=tuple((k, int(v)) for k, v in sub_raw.items()),
+            analog_counts_per_kpa=cr.number(
+                "analog_counts_per_kpa", "counts/kPa", lo=0, lo_open=True, default=cspec.analog_counts_per_kpa
+            ),
+        )
+    cr.finish()
+
     h = top.sub("home")
     home_tip = tuple(v * MM for v in h.vector("tip_mm", 3, "mm"))
     home_zeta = h.number("zeta_mm", "mm") * MM
@@ -537,6 +605,7 @@ def parse_robot(data: dict, where: str = "<robot>", base_dir: Path | None = None
         contact_patch_m=patch,
         coupling_file=coupling,
         gravity_dir=gdir,
+        canopen=cspec,
         sources=dict(top.sources),
         source_file=where,
     )

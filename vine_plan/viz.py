@@ -228,3 +228,57 @@ def _segment_marks(ax, plan):
             ha="right",
             color="0.4",
         )
+
+
+def run_figure(records: list[dict]):
+    """A run log: commanded vs measured travel per axis, following error, pressures, events."""
+    from vine_plan.robot import AXES, default_robot
+
+    plt = _pyplot()
+    ticks = [r for r in records if r.get("type") == "tick"]
+    if not ticks:
+        raise InvalidInputError("the log has no tick records to plot")
+    cpm = default_robot().counts_per_m
+    t = np.array([r["t"] for r in ticks])
+    cmd = np.array([r["cmd"] for r in ticks]) / cpm / MM
+    meas = np.array([r["meas"] for r in ticks]) / cpm / MM
+    ferr = np.array([r["ferr_mm"] for r in ticks])
+    fig, axs = plt.subplots(3, 1, figsize=(12, 10), sharex=True)
+    for k, a in enumerate(AXES):
+        (line,) = axs[0].plot(t, cmd[:, k], lw=1.5, label=f"{a} cmd")
+        axs[0].plot(t, meas[:, k], ":", color=line.get_color(), lw=1.5, label=f"{a} meas")
+        axs[1].plot(t, ferr[:, k], color=line.get_color(), label=a)
+    axs[0].set(ylabel="travel from home [mm]", title="Commanded (solid) and measured (dotted) per axis")
+    axs[1].set(ylabel="following error [mm]")
+    chans = sorted({c for r in ticks for c in r.get("p_meas_kpa", {})})
+    for c in chans:
+        axs[2].plot(t, [r.get("p_meas_kpa", {}).get(c, np.nan) for r in ticks], label=f"{c} measured")
+    pt = [(r["t"], r["p_cmd_kpa"]) for r in ticks if "p_cmd_kpa" in r]
+    for c in chans:
+        axs[2].plot([x[0] for x in pt], [x[1].get(c, np.nan) for x in pt], "--", lw=0.8, label=f"{c} command")
+    axs[2].set(xlabel="time [s]", ylabel="pressure [kPa]")
+    for r in records:
+        if r.get("type") == "event" and r.get("event") not in ("segment_done",):
+            for ax in axs:
+                ax.axvline(r.get("t_s", 0.0), color="tab:red", lw=1, ls="--")
+            axs[0].text(
+                r.get("t_s", 0.0),
+                1.0,
+                r["event"],
+                transform=axs[0].get_xaxis_transform(),
+                fontsize=8,
+                color="tab:red",
+                rotation=90,
+                va="top",
+            )
+        elif r.get("type") == "event":
+            for ax in axs:
+                ax.axvline(r.get("t_s", 0.0), color="0.85", lw=0.8, zorder=0)
+    summ = next((r for r in records if r.get("type") == "summary"), None)
+    if summ:
+        fig.suptitle(f"run: {summ['status']} {summ.get('reason', '')}", fontsize=11)
+    for ax in axs:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=5, loc="upper right")
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,1 @@
+"""Execution: backends (digital twin, CANopen EPOS2, dry run), the executor, telemetry and state."""

@@ -1,0 +1,271 @@
+"""CANopen backend: five Maxon EPOS2 drives and an analog I/O node over python-can.
+
+Bring-up per drive: NMT pre-operational; producer heartbeat time (0x1017) written; EPOS2
+Position Mode written to 0x6060 by SDO and verified on 0x6061 (canopen's ``op_mode``
+setter knows only the standard modes); RPDO1 = controlword + position mode setting value
+and TPDO1 = statusword + position actual + following error, both synchronous, configured
+over SDO; NMT start; SYNC every 10 ms; CiA 402 shutdown → switch on → enable operation by
+controlword. Feedback arrives by TPDO on each SYNC; heartbeats and EMCY messages are
+watched. Quick stop and fault reset go by controlword.
+
+Any python-can interface works (socketcan, pcan, kvaser, slcan, virtual). With
+``simulate=True`` the drives are :class:`vine_plan.exec.epos2_sim.SimulatedDrives` on the
+same bus.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from vine_plan.errors import ExecutionError, InvalidInputError
+from vine_plan.exec.backend import Backend, Feedback
+from vine_plan.exec.epos2_sim import POSITION_MODE, drive_od, io_od, state_of_statusword
+from vine_plan.robot import RobotSpec
+
+CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE, CW_QUICK_STOP, CW_FAULT_RESET = 0x06, 0x07, 0x0F, 0x02, 0x80
+
+
+class CanopenBackend(Backend):
+    """EPOS2 drives and a CiA 401 I/O node on a CAN bus."""
+
+    name = "canopen"
+    feedback_delay_ticks = 2  # applied at the next SYNC, reported by TPDO at the one after
+
+    def __init__(
+        self,
+        robot: RobotSpec,
+        interface: str = "virtual",
+        channel: str = "vine_plan",
+        bitrate: int = 1_000_000,
+        simulated=None,
+    ) -> None:
+        try:
+            import canopen  # noqa: F401
+        except ImportError as e:  # pragma: no cover - a core dependency
+            raise InvalidInputError("the canopen backend needs canopen and python-can: pip install canopen") from e
+        self.robot = robot
+        self.interface, self.channel, self.bitrate = interface, channel, bitrate
+        spec = robot.canopen
+        self.node_ids, self.io_node_id = spec.axis_node_ids, spec.io_node_id
+        self.heartbeat_period_s = spec.heartbeat_ms / 1000.0
+        self.heartbeat_ms = spec.heartbeat_ms
+        self.analog_per_kpa = spec.analog_counts_per_kpa
+        self.sub = dict(spec.pressure_subindex)
+        self.ao, self.ai = spec.analog_output_index, spec.analog_input_index
+        self.simulated = simulated
+        self.channels = list(robot.pressure)
+        self._lock = threading.Lock()
+        self._counts = np.zeros(5, dtype=np.int64)
+        self._status = [0] * 5
+        self._hb = np.zeros(5)
+        self._emcy = ["" for _ in range(5)]
+        self._pressures: dict[str, float] = {}
+        self._cw = CW_ENABLE
+        self.net = None
+        self.nodes = []
+        self.io = None
+
+    # ------------------------------------------------------------------ bring-up
+    def connect(self) -> np.ndarray:
+        """Bring the bus and drives up once; later calls return the measured positions."""
+        import canopen
+
+        if self.net is not None:
+            with self._lock:
+                return self._counts.copy()
+        self.net = canopen.Network()
+        try:
+            self.net.connect(interface=self.interface, channel=self.channel, bitrate=self.bitrate)
+        except Exception as e:
+            raise InvalidInputError(
+                f"cannot open CAN interface {self.interface!r} channel {self.channel!r}: {e}"
+            ) from e
+        for axis, nid in enumerate(self.node_ids):
+            node = canopen.RemoteNode(nid, drive_od(nid))
+            self.net.add_node(node)
+            self.nodes.append(node)
+            node.nmt.add_heartbeat_callback(self._on_heartbeat(axis))
+            node.emcy.add_callback(self._on_emcy(axis))
+        self.io = canopen.RemoteNode(
+            self.io_node_id, io_od(self.io_node_id, tuple(self.sub.values()), self.ao, self.ai)
+        )
+        self.net.add_node(self.io)
+        counts = []
+        for axis, node in enumerate(self.nodes):
+            node.nmt.state = "PRE-OPERATIONAL"
+            node.sdo[0x1017].raw = self.heartbeat_ms
+            node.sdo[0x6060].raw = POSITION_MODE
+            mode = node.sdo[0x6061].raw
+            if mode != POSITION_MODE:
+                raise ExecutionError(f"drive {axis} (node {node.id}) reports mode {mode}, not EPOS2 Position Mode (-1)")
+            actual = node.sdo[0x6064].raw
+            node.sdo[0x2062].raw = actual  # start from where the motor stands
+            counts.append(actual)
+            node.rpdo.read()
+            node.rpdo[1].clear()
+            node.rpdo[1].add_variable(0x6040)
+            node.rpdo[1].add_variable(0x2062)
+            node.rpdo[1].trans_type = 1
+            node.rpdo[1].enabled = True
+            node.rpdo.save()
+            node.tpdo.read()
+            node.tpdo[1].clear()
+            node.tpdo[1].add_variable(0x6041)
+            node.tpdo[1].add_variable(0x6064)
+            node.tpdo[1].add_variable(0x20F4)
+            node.tpdo[1].trans_type = 1
+            node.tpdo[1].enabled = True
+            node.tpdo.save()
+            node.tpdo[1].add_callback(self._on_tpdo(axis))
+        self.io.nmt.state = "PRE-OPERATIONAL"
+        self.io.rpdo.read()
+        self.io.rpdo[1].clear()
+        for ch in self.channels:
+            self.io.rpdo[1].add_variable(self.ao, self.sub[ch])
+        self.io.rpdo[1].trans_type = 1
+        self.io.rpdo[1].enabled = True
+        self.io.rpdo.save()
+        self.io.tpdo.read()
+        self.io.tpdo[1].clear()
+        for ch in self.channels:
+            self.io.tpdo[1].add_variable(self.ai, self.sub[ch])
+        self.io.tpdo[1].trans_type = 1
+        self.io.tpdo[1].enabled = True
+        self.io.tpdo.save()
+        self.io.tpdo[1].add_callback(self._on_io_tpdo)
+        self._counts = np.array(counts, dtype=np.int64)
+        if self.simulated is not None:
+            self.simulated.true_state  # noqa: B018 - build the twin's FK Jacobian before streaming
+        self._hb[:] = time.monotonic()
+        self.net.nmt.state = "OPERATIONAL"
+        self.io.nmt.state = "OPERATIONAL"
+        self.net.sync.start(0.01)
+        for cw in (CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE):
+            self._send(self._counts, cw)
+            self._wait_states(
+                {CW_SHUTDOWN: "READY TO SWITCH ON", CW_SWITCH_ON: "SWITCHED ON", CW_ENABLE: "OPERATION ENABLED"}[cw]
+            )
+        return self._counts.copy()
+
+    def _wait_states(self, state: str, timeout: float = 1.0) -> None:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            with self._lock:
+                if all(state_of_statusword(s) == state for s in self._status):
+                    return
+            time.sleep(0.005)
+        with self._lock:
+            got = [state_of_statusword(s) for s in self._status]
+        raise ExecutionError(f"drives did not reach {state} within {timeout} s: {got}")
+
+    # ------------------------------------------------------------------ callbacks (bus thread)
+    def _on_heartbeat(self, axis):
+        def cb(state):
+            self._hb[axis] = time.monotonic()
+
+        return cb
+
+    def _on_emcy(self, axis):
+        def cb(err):
+            self._emcy[axis] = f"EMCY 0x{err.code:04X} on node {self.node_ids[axis]}"
+
+        return cb
+
+    def _on_tpdo(self, axis):
+        def cb(pdo):
+            with self._lock:
+                self._status[axis] = int(pdo[0].raw)
+                self._counts[axis] = int(pdo[1].raw)
+
+        return cb
+
+    def _on_io_tpdo(self, pdo):
+        with self._lock:
+            for i, ch in enumerate(self.channels):
+                self._pressures[ch] = pdo[i].raw / self.analog_per_kpa * 1e3
+
+    # ------------------------------------------------------------------ streaming
+    def _send(self, counts, cw: int) -> None:
+        for axis, node in enumerate(self.nodes):
+            node.rpdo[1][0].raw = cw
+            node.rpdo[1][1].raw = int(counts[axis])
+            node.rpdo[1].transmit()
+
+    def write(self, counts, pressures_pa=None) -> None:
+        self._send(counts, self._cw)
+        if pressures_pa:
+            for i, ch in enumerate(self.channels):
+                if ch in pressures_pa:
+                    self.io.rpdo[1][i].raw = round(pressures_pa[ch] / 1e3 * self.analog_per_kpa)
+            self.io.rpdo[1].transmit()
+
+    def advance(self, dt: float) -> None:
+        """Real time: the SYNC thread paces the drives."""
+
+    def read(self) -> Feedback:
+        with self._lock:
+            status = [state_of_statusword(s) for s in self._status]
+            fault = np.array([s == "FAULT" for s in status])
+            reason = "; ".join(e for e in self._emcy if e)
+            return Feedback(
+                self._counts.copy(),
+                status,
+                fault,
+                reason or ("drive fault" if fault.any() else ""),
+                time.monotonic() - self._hb,
+                dict(self._pressures),
+            )
+
+    def measure_tip(self):
+        if self.simulated is None:
+            return None
+        with self.simulated.lock:
+            return self.simulated.twin.tracker()
+
+    def quick_stop(self) -> None:
+        self._cw = CW_QUICK_STOP
+        with self._lock:
+            counts = self._counts.copy()
+        self._send(counts, CW_QUICK_STOP)
+
+    def set_pressures(self, pressures_pa) -> None:
+        for i, ch in enumerate(self.channels):
+            if ch in pressures_pa:
+                self.io.rpdo[1][i].raw = round(pressures_pa[ch] / 1e3 * self.analog_per_kpa)
+        self.io.rpdo[1].transmit()
+
+    def fault_reset(self) -> None:
+        if self.simulated is not None:
+            self.simulated.clear_faults()
+        with self._lock:
+            counts = self._counts.copy()
+            self._emcy = ["" for _ in range(5)]
+        self._send(counts, CW_FAULT_RESET)
+        time.sleep(0.03)
+        for cw in (CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE):
+            self._send(counts, cw)
+            time.sleep(0.03)
+        self._cw = CW_ENABLE
+        self._hb[:] = time.monotonic()
+
+    def inject(self, fault: str) -> None:
+        if self.simulated is None:
+            raise InvalidInputError("faults are injected only with --simulate-drives")
+        self.simulated.inject(fault)
+
+    def true_state(self):
+        return self.simulated.true_state if self.simulated is not None else None
+
+    def close(self) -> None:
+        if self.net is not None:
+            try:
+                self.net.sync.stop()
+                self.net.nmt.state = "PRE-OPERATIONAL"
+            finally:
+                self.net.disconnect()
+                self.net = None
+        if self.simulated is not None:
+            self.simulated.close()

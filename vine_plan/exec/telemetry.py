@@ -1,0 +1,53 @@
+"""Telemetry as JSON Lines: one record per tick, events and a run summary, flushed as written.
+
+Every record is one complete line written with a single ``write`` call and flushed, so a
+killed process leaves a log whose lines all parse.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from vine_plan.errors import InvalidInputError
+
+
+class Telemetry:
+    """Appends records to a JSON Lines file (or keeps nothing when ``path`` is None)."""
+
+    def __init__(self, path: str | Path | None) -> None:
+        self.path = Path(path) if path else None
+        self._f = None
+        if self.path is not None:
+            try:
+                self._f = open(self.path, "w", encoding="utf-8")
+            except OSError as e:
+                raise InvalidInputError(f"{self.path}: cannot write the log: {e.strerror}") from e
+
+    def write(self, record: dict) -> None:
+        """Write one record and flush it."""
+        if self._f is not None:
+            self._f.write(json.dumps(record, separators=(",", ":"), allow_nan=False) + "\n")
+            self._f.flush()
+
+    def close(self) -> None:
+        """Close the file."""
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+
+
+def read_log(path: str | Path) -> list[dict]:
+    """All records of a log (a torn last line, if any, is skipped)."""
+    out = []
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except OSError as e:
+        raise InvalidInputError(f"{path}: cannot read the log: {e.strerror}") from e
+    for i, line in enumerate(lines):
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            if i != len(lines) - 1:
+                raise InvalidInputError(f"{path}: line {i + 1} is not JSON") from None
+    return out

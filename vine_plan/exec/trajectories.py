@@ -1,0 +1,71 @@
+"""The paper's kinematic validation trajectories (Fig. 3B, S6) as plans, and their evaluation.
+
+H (40 mm) and "+" (80 mm) planar positioning, axial extension and retraction (200 mm),
+and membrane cycling (60 mm). Each waypoint is a segment; the mean waypoint error is the
+distance between the true pose after settling and the commanded one (the membrane
+offset for cycling, which the paper measured with a sensor on the distal fold), in mm
+and as a percentage of the maximum excursion. The paper measured 2.7, 5.1, 10.0 and
+3.4 mm open loop (5.0–6.8 %, n = 5).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vine_plan.models.kinematics import TipState
+from vine_plan.planning.tasks import PlanBuilder
+from vine_plan.robot import RobotSpec
+from vine_plan.units import MM
+
+PAPER_ERRORS_MM = {"H": 2.7, "plus": 5.1, "axial": 10.0, "cycling": 3.4}
+"""Open-loop mean waypoint errors measured in the paper (Results, Fig. 3B)."""
+EXCURSION_MM = {"H": 40.0, "plus": 80.0, "axial": 200.0, "cycling": 60.0}
+"""Maximum commanded excursion of each trajectory (paper Results)."""
+CENTRE_MM = (0.0, 0.0, 400.0)
+
+
+def waypoints(name: str) -> list[TipState]:
+    """Waypoints of a validation trajectory (tip [m], membrane offset [m])."""
+    cx, cy, cz = CENTRE_MM
+    if name == "H":
+        xy = [(-20, -20), (-20, 20), (-20, 0), (20, 0), (20, 20), (20, -20)]
+        pts = [((cx + x), (cy + y), cz) for x, y in xy]
+        return [TipState.from_mm(p, 0.0) for p in pts]
+    if name == "plus":
+        xy = [(0, 0), (40, 0), (-40, 0), (0, 40), (0, -40)]  # the four arm ends, through the centre
+        return [TipState.from_mm((cx + x, cy + y, cz), 0.0) for x, y in xy]
+    if name == "axial":
+        return [TipState.from_mm((cx, cy, cz + dz), 0.0) for dz in (0, 100, 200, 100, 0)]
+    if name == "cycling":
+        return [TipState.from_mm(CENTRE_MM, z) for z in (0, 30, 60, 30, 0)]
+    raise ValueError(f"unknown trajectory {name!r}")
+
+
+def trajectory_plan(robot: RobotSpec, name: str):
+    """The trajectory as a plan starting at its first waypoint."""
+    pts = waypoints(name)
+    b = PlanBuilder(robot, pts[0])
+    for i, p in enumerate(pts[1:], start=1):
+        b.move(f"waypoint {i}", p, f"{name} waypoint {i}")
+    return b.build("task"), pts
+
+
+@dataclass
+class TrajectoryError:
+    """Mean waypoint error of one run."""
+
+    name: str
+    mean_mm: float
+    percent: float
+
+
+def waypoint_error(name: str, true_states: list[TipState], commanded: list[TipState]) -> TrajectoryError:
+    """Mean waypoint error of the true end states against the commanded waypoints."""
+    if name == "cycling":
+        errs = [abs(t.zeta_m - c.zeta_m) for t, c in zip(true_states, commanded, strict=True)]
+    else:
+        errs = [float(np.linalg.norm(t.tip_m - c.tip_m)) for t, c in zip(true_states, commanded, strict=True)]
+    mean = float(np.mean(errs)) / MM
+    return TrajectoryError(name, mean, 100.0 * mean / EXCURSION_MM[name])

@@ -1,0 +1,200 @@
+"""The digital twin's physics: drives, membrane slip, pressure regulators, tip tracker.
+
+- Drives: each motor follows its position setpoint through a first-order lag (time
+  constant ``lag_s``); the encoder reports the motor position quantized to whole counts.
+- Membrane: what the membrane really travels differs from the encoder's travel by a
+  per-axis traction bias (asymmetric roller traction, spool build-up) and a slip random
+  walk proportional to the distance moved, both seeded (paper Results: open-loop errors
+  of 5–7 % "arise from passive material drift caused by asymmetric roller traction").
+  The true tip pose follows from the true travel by forward kinematics.
+- Pressure regulators: rate-limited first-order systems on each channel.
+- Tip tracker: a 6-DoF sensor at the tip (and one on the distal membrane point) sampled
+  at 80 Hz with noise (paper S6: trakSTAR at 80 Hz).
+
+Faults for drills (``drive-fault``, ``following-error``, ``heartbeat-loss``) are injected
+here so that every backend built on the twin shows them the same way.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vine_plan.models.kinematics import TipState, counts_to_travel, forward_kinematics
+from vine_plan.robot import RobotSpec
+
+TRACKER_HZ = 80.0
+
+
+@dataclass
+class DriftModel:
+    """Seeded membrane drift: what the membrane really travels per metre of encoder travel.
+
+    Calibrated to the paper's open-loop errors (Results, Fig. 3B: 5.0–6.8 % of the maximum
+    excursion, i.e. of the full span): axial extension and cycling both err by
+    ½(b_tail + b_wall) of their travel (5.0 % and 5.7 % measured); planar steering errs by
+    about |b_wall| of the displacement from the centre (2.7 mm on a ±20 mm H, 5.1 mm on
+    ±40 mm arms: ≈ 13 %). The paper's waypoints are not published, so no one bias matches
+    all four exactly; the defaults b_wall = −9 % (the wall rollers under-deliver) and
+    b_tail = −5 % put all four at 4–9 % (mean ≈ 6 %, see ``benchmarks/trajectories.py``).
+    Each run draws its biases around them (``spread``),
+    plus a small asymmetry between the four walls and a slip random walk. ``scale`` = 0 is
+    an ideal robot.
+    """
+
+    wall_bias: float = -0.09
+    """Mean traction bias of the wall rollers [-] (calibrated, see above)."""
+    tail_bias: float = -0.05
+    """Mean bias of the tail spool (effective diameter) [-] (calibrated)."""
+    spread: float = 0.01
+    """Run-to-run standard deviation of both biases [-]."""
+    asymmetry: float = 0.003
+    """Standard deviation of each wall's own bias around the common one [-]."""
+    slip_sigma: float = 0.001
+    """Slip random walk per sqrt(metre) moved [sqrt(m)]."""
+    scale: float = 1.0
+    """Multiplier on all of the above (0: no drift)."""
+    seed: int = 0
+    """Random seed."""
+    bias: np.ndarray | None = None
+    """Explicit per-axis bias (overrides the model), shape (5,)."""
+
+    def draw(self) -> tuple[np.ndarray, np.random.Generator]:
+        """The per-axis bias vector and the generator for slip."""
+        rng = np.random.default_rng(self.seed)
+        if self.bias is not None:
+            return np.asarray(self.bias, float), rng
+        wall = self.wall_bias + rng.normal(0.0, self.spread)
+        tail = self.tail_bias + rng.normal(0.0, self.spread)
+        walls = wall + rng.normal(0.0, self.asymmetry, 4)
+        return self.scale * np.concatenate([[tail], walls]), rng
+
+
+@dataclass
+class TwinConfig:
+    """Parameters of the twin."""
+
+    lag_s: float = 0.01
+    """Drive tracking time constant [s]."""
+    pressure_tau_s: float = 0.1
+    """Pressure regulator time constant [s]."""
+    tracker_noise_m: float = 1e-4
+    """Tip tracker noise (standard deviation) [m]."""
+    drift: DriftModel = field(default_factory=DriftModel)
+    """Membrane drift model."""
+    max_following_error_counts: int = 200_000
+    """The drives' own following-error window (EPOS2 0x6065) [counts]."""
+
+
+class TwinPhysics:
+    """State and dynamics of the simulated robot, stepped with a fixed period."""
+
+    def __init__(
+        self,
+        robot: RobotSpec,
+        start: TipState,
+        start_counts,
+        pressures_pa: dict[str, float],
+        config: TwinConfig | None = None,
+    ) -> None:
+        self.robot = robot
+        self.cfg = config or TwinConfig()
+        self.cpm = robot.counts_per_m
+        self.start = start
+        self.start_counts = np.asarray(start_counts, dtype=np.int64)
+        self.motor_m = self.start_counts / self.cpm  # motor position as travel from home [m]
+        self.setpoint_counts = self.start_counts.copy()
+        self.true_travel_m = np.zeros(5)  # membrane really moved since the start [m]
+        self.bias, self.rng = self.cfg.drift.draw()
+        self.pressure_pa = dict(pressures_pa)
+        self.pressure_cmd_pa = dict(pressures_pa)
+        self.t = 0.0
+        self.fault = np.zeros(5, bool)
+        self.stuck = np.zeros(5, bool)
+        self.heartbeat_alive = True
+        self.halted = False
+        self._tip_cache = (None, start)
+        self._last_tracker_t = -1.0
+        self._tracker = None
+
+    # ---------------------------------------------------------------- inputs
+    def command(self, counts, pressures_pa: dict[str, float] | None = None) -> None:
+        """Set the motor setpoints [counts] and pressure setpoints [Pa]."""
+        self.setpoint_counts = np.asarray(counts, dtype=np.int64).copy()
+        if pressures_pa:
+            self.pressure_cmd_pa.update(pressures_pa)
+
+    def quick_stop(self) -> None:
+        """Decelerate to rest and hold where the motors are."""
+        self.halted = True
+        self.setpoint_counts = self.encoder_counts()
+
+    def release_stop(self) -> None:
+        """Allow motion again (after a fault reset / resume)."""
+        self.halted = False
+        self.fault[:] = False
+
+    # ---------------------------------------------------------------- dynamics
+    def step(self, dt: float) -> None:
+        """Advance the physics by ``dt`` seconds."""
+        target = self.setpoint_counts / self.cpm
+        if self.halted:
+            target = self.motor_m
+        a = 1.0 - math.exp(-dt / self.cfg.lag_s)
+        move = (target - self.motor_m) * a
+        move[self.stuck | self.fault] = 0.0
+        self.motor_m = self.motor_m + move
+        # membrane: bias plus slip random walk, proportional to the motor's motion
+        slip = self.rng.normal(0.0, self.cfg.drift.slip_sigma * self.cfg.drift.scale, 5) * np.sqrt(np.abs(move))
+        self.true_travel_m = self.true_travel_m + move * (1.0 + self.bias) + slip
+        tau = self.cfg.pressure_tau_s
+        for ch, cmd in self.pressure_cmd_pa.items():
+            c = self.robot.pressure[ch]
+            p = self.pressure_pa.get(ch, 0.0)
+            dp = (cmd - p) * (1.0 - math.exp(-dt / tau))
+            lim = c.rate_pa_s * dt
+            self.pressure_pa[ch] = p + max(-lim, min(lim, dp))
+        self.t += dt
+        errs = np.abs(self.setpoint_counts - self.encoder_counts())
+        self.fault |= errs > self.cfg.max_following_error_counts
+
+    # ---------------------------------------------------------------- outputs
+    def encoder_counts(self) -> np.ndarray:
+        """Encoder positions, quantized [counts]."""
+        return np.floor(self.motor_m * self.cpm + 0.5).astype(np.int64)
+
+    def true_state(self) -> TipState:
+        """The true tip pose and membrane offset (forward kinematics of the true travel)."""
+        key = self.true_travel_m.tobytes()
+        if self._tip_cache[0] != key:
+            guess = self._tip_cache[1]
+            fk = forward_kinematics(self.robot, self.start, self.true_travel_m, guess=guess)
+            self._tip_cache = (key, fk.state)
+        return self._tip_cache[1]
+
+    def tracker(self) -> tuple[float, np.ndarray, float] | None:
+        """The latest 80 Hz tracker sample: (time [s], tip [m] (3,), membrane offset [m]), or None."""
+        if self.t - self._last_tracker_t >= 1.0 / TRACKER_HZ - 1e-9:
+            s = self.true_state()
+            noise = self.cfg.tracker_noise_m
+            self._tracker = (self.t, s.tip_m + self.rng.normal(0, noise, 3), s.zeta_m + self.rng.normal(0, noise))
+            self._last_tracker_t = self.t
+        return self._tracker
+
+    def commanded_travel(self) -> np.ndarray:
+        """Encoder travel since the start [m]."""
+        return counts_to_travel(self.robot, self.encoder_counts() - self.start_counts)
+
+    # ---------------------------------------------------------------- faults
+    def inject(self, fault: str, axis: int = 1) -> None:
+        """Inject a drill fault on an axis (default w1)."""
+        if fault == "drive-fault":
+            self.fault[axis] = True
+        elif fault == "following-error":
+            self.stuck[axis] = True
+        elif fault == "heartbeat-loss":
+            self.heartbeat_alive = False
+        else:
+            raise ValueError(f"unknown fault {fault!r}")
