@@ -320,7 +320,7 @@ class Executor:
             fe_mm = float(np.max(np.abs(err))) / MM
             max_fe = max(max_fe, fe_mm)
             speed = np.abs(sp - prev_sp) / cpm / MOTOR_DT
-            tol = (cfg.path_tolerance_mm * MM + cfg.velocity_tolerance_s * speed) * cpm
+            tol = (cfg.path_tolerance_mm * MM + (cfg.velocity_tolerance_s + be.feedback_jitter_s) * speed) * cpm
             prev_sp = sp
             status, why, axis = None, "", ""
             if self.stop_requested:

@@ -1,0 +1,106 @@
+"""The CANopen backend against simulated EPOS2 drives on a python-can virtual bus (real time)."""
+
+import uuid
+
+import can
+import numpy as np
+import pytest
+
+from tests.exec.conftest import plan_start
+from vine_plan.exec.canopen import CanopenBackend
+from vine_plan.exec.epos2_sim import SimulatedDrives
+from vine_plan.exec.executor import Executor, RunStatus
+from vine_plan.exec.twin import DriftModel, TwinConfig
+
+
+def _bus(robot, plan, channel=None):
+    channel = channel or f"vp-{uuid.uuid4().hex[:8]}"
+    start, pressures = plan_start(plan)
+    sim = SimulatedDrives(
+        robot, start, plan.motor_counts[0], pressures, TwinConfig(drift=DriftModel(scale=0.0)), channel=channel
+    )
+    return CanopenBackend(robot, channel=channel, simulated=sim), sim, channel
+
+
+def test_bring_up_and_streaming_on_the_wire(robot, short_plan):
+    """Frame by frame: mode written by SDO (EPOS2 Position Mode −1), heartbeat time set, NMT
+    start, SYNC every 10 ms, RPDOs with the enable-operation controlword, TPDO answers, heartbeats."""
+    be, _sim, channel = _bus(robot, short_plan)
+    listener = can.Bus(interface="virtual", channel=channel)
+    frames = []
+    try:
+        ex = Executor(robot, be)
+        res = ex.run(short_plan)
+        assert res.succeeded, res.reason
+        while (msg := listener.recv(timeout=0.0)) is not None:
+            frames.append(msg)
+    finally:
+        be.close()
+        listener.shutdown()
+    ids = [f.arbitration_id for f in frames]
+    sdo_to_1 = [bytes(f.data) for f in frames if f.arbitration_id == 0x601]
+    assert any(d[1:4] == bytes([0x60, 0x60, 0x00]) and d[4] == 0xFF for d in sdo_to_1)  # 0x6060 := -1
+    assert any(d[1:4] == bytes([0x17, 0x10, 0x00]) for d in sdo_to_1)  # 0x1017 producer heartbeat
+    assert any(f.arbitration_id == 0x000 and bytes(f.data) == bytes([0x01, 0x00]) for f in frames)  # NMT start all
+    sync_t = np.array([f.timestamp for f in frames if f.arbitration_id == 0x80])
+    assert len(sync_t) > 100 and abs(np.median(np.diff(sync_t)) - 0.01) < 0.002
+    rpdo = [bytes(f.data) for f in frames if f.arbitration_id == 0x202]
+    assert sum(d[:2] == bytes([0x0F, 0x00]) for d in rpdo) > 100  # enable operation + setpoint
+    assert ids.count(0x182) > 100 and ids.count(0x702) >= 5  # TPDO feedback, heartbeats
+
+
+def test_grasp_plan_runs_on_canopen(robot, grasp_plan):
+    """The planner's grasp runs to success over the wire protocol."""
+    be, sim, _ = _bus(robot, grasp_plan)
+    try:
+        res = Executor(robot, be).run(grasp_plan)
+    finally:
+        be.close()
+    assert res.succeeded, res.reason
+    assert np.abs(sim.encoder_counts() - grasp_plan.motor_counts[-1]).max() < 200
+
+
+@pytest.mark.parametrize(
+    ("fault", "status"),
+    [
+        ("drive-fault", RunStatus.ABORTED_BY_DRIVE_FAULT),
+        ("heartbeat-loss", RunStatus.ABORTED_BY_DRIVE_FAULT),
+        ("following-error", RunStatus.PATH_TOLERANCE_VIOLATED),
+        ("operator-stop", RunStatus.STOPPED_BY_OPERATOR),
+    ],
+)
+def test_faults_on_canopen_end_in_their_status(robot, short_plan, fault, status, tmp_path):
+    """Each fault, injected mid-plan on the bus, ends in its status with motion stopped and the log complete."""
+    import time
+
+    from vine_plan.exec.telemetry import read_log
+
+    be, sim, _ = _bus(robot, short_plan)
+    try:
+        ex = Executor(robot, be, log=tmp_path / "r.jsonl")
+        ex.injections = [(fault, 0.6)]
+        res = ex.run(short_plan)
+        assert res.status is status, res.reason
+        before = sim.encoder_counts().copy()
+        time.sleep(0.2)
+        assert np.abs(sim.encoder_counts() - before).max() <= 1  # stopped (a count of settling)
+        ex.log.close()
+        recs = read_log(tmp_path / "r.jsonl")
+        ticks = [r for r in recs if r["type"] == "tick"]
+        stop = next(r for r in recs if r.get("event") == "quick_stop")
+        assert stop["tick"] == ticks[-1]["k"] and recs[-1]["type"] == "summary"
+    finally:
+        be.close()
+
+
+def test_resume_after_operator_stop_on_canopen(robot, short_plan):
+    """Operator stop on the bus, then an explicit resume finishes the plan."""
+    be, _sim, _ = _bus(robot, short_plan)
+    try:
+        ex = Executor(robot, be)
+        ex.injections = [("operator-stop", 0.6)]
+        assert ex.run(short_plan).status is RunStatus.STOPPED_BY_OPERATOR
+        res = ex.resume()
+        assert res.succeeded, res.reason
+    finally:
+        be.close()
