@@ -81,6 +81,7 @@ def test_faults_on_canopen_end_in_their_status(robot, short_plan, fault, status,
         ex.injections = [(fault, 0.6)]
         res = ex.run(short_plan)
         assert res.status is status, res.reason
+        time.sleep(0.03)  # the quick stop takes effect at the next SYNC (within two control periods)
         before = sim.encoder_counts().copy()
         time.sleep(0.2)
         assert np.abs(sim.encoder_counts() - before).max() <= 1  # stopped (a count of settling)

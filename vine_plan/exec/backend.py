@@ -46,8 +46,8 @@ class Backend:
     feedback_delay_ticks = 0
     """Control periods between sending a setpoint and seeing its effect in the feedback."""
     feedback_jitter_s = 0.0
-    """Extra timing uncertainty of the feedback (bus and thread scheduling) [s]; the following-error
-    tolerance grows by this times the commanded speed."""
+    """Extra timing uncertainty of the feedback (bus and thread scheduling) [s]: the following
+    error is measured from the range of setpoints sent within the latency plus this window."""
 
     def connect(self) -> np.ndarray:
         """Bring the drives up (once; later calls only measure); returns the encoder positions [counts]."""

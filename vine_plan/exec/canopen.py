@@ -33,7 +33,7 @@ class CanopenBackend(Backend):
 
     name = "canopen"
     feedback_delay_ticks = 2  # applied at the next SYNC, reported by TPDO at the one after
-    feedback_jitter_s = 0.1  # SYNC, TPDO and the loop run on separate threads (measured stalls up to ~80 ms)
+    feedback_jitter_s = 0.3  # SYNC, TPDO and the loop run on separate threads; VM stalls of 150 ms were seen
 
     def __init__(
         self,

@@ -267,7 +267,8 @@ class Executor:
         extra: list[np.ndarray] = []  # inserted correction setpoints
         tick = 0
         prev_sp = counts[0] + offset
-        sent = deque([prev_sp] * (be.feedback_delay_ticks + 1), maxlen=be.feedback_delay_ticks + 1)
+        window = be.feedback_delay_ticks + 1 + round(be.feedback_jitter_s / MOTOR_DT)
+        sent = deque([prev_sp] * window, maxlen=window)
         pending_truth = False
         rounds = 0
         self.true_at_segment_end = []
@@ -315,12 +316,16 @@ class Executor:
             be.advance(MOTOR_DT)
             fb = be.read()
             sent.append(sp)
-            ref = sent[0]  # the setpoint the feedback answers (after the backend's latency)
+            # a drive that follows late sits between the setpoints of the last latency + jitter
+            # window; a stuck or faulty axis leaves that whole range: its distance is the error
+            recent = np.array(sent)
+            lo, hi = recent.min(axis=0), recent.max(axis=0)
+            ref = np.clip(fb.counts, lo, hi)
             err = (ref - fb.counts) / cpm
             fe_mm = float(np.max(np.abs(err))) / MM
             max_fe = max(max_fe, fe_mm)
             speed = np.abs(sp - prev_sp) / cpm / MOTOR_DT
-            tol = (cfg.path_tolerance_mm * MM + (cfg.velocity_tolerance_s + be.feedback_jitter_s) * speed) * cpm
+            tol = (cfg.path_tolerance_mm * MM + cfg.velocity_tolerance_s * speed) * cpm
             prev_sp = sp
             status, why, axis = None, "", ""
             if self.stop_requested:
