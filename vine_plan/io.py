@@ -27,3 +27,23 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return p
+
+
+def read_toml(path: str | Path, what: str) -> dict:
+    """Parse a TOML file; a missing file or bad TOML is a one-line InvalidInputError naming it."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise InvalidInputError(f"{p}: cannot read {what}: {e.strerror}") from e
+    return parse_toml(text, str(p))
+
+
+def parse_toml(text: str, where: str) -> dict:
+    """Parse TOML text, naming ``where`` in the error."""
+    import tomllib
+
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InvalidInputError(f"{where}: not valid TOML: {e}") from e

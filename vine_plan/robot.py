@@ -12,7 +12,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from importlib import resources
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from vine_plan.errors import InvalidInputError, field_error
+from vine_plan.io import parse_toml, read_toml
 from vine_plan.units import DEG, GRAM, KPA, MM
 
 AXES = ("tail", "w1", "w2", "w3", "w4")
@@ -630,20 +630,11 @@ def _check_home(spec: RobotSpec, where: str) -> None:
 def load_robot(path: str | Path | None = None) -> RobotSpec:
     """Load and validate a robot file; ``None`` loads the embedded paper prototype."""
     if path is None:
-        res = resources.files("vine_plan") / "robots" / "prototype.toml"
-        text = res.read_text(encoding="utf-8")
-        where, base = "prototype.toml", None
-    else:
-        p = Path(path)
-        where, base = str(p), p.parent
-        try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as e:
-            raise InvalidInputError(f"{p}: cannot read robot file: {e.strerror}") from e
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise InvalidInputError(f"{where}: not valid TOML: {e}") from e
+        text = (resources.files("vine_plan") / "robots" / "prototype.toml").read_text(encoding="utf-8")
+        return parse_robot(parse_toml(text, "prototype.toml"), "prototype.toml", None)
+    p = Path(path)
+    where, base = str(p), p.parent
+    data = read_toml(p, "robot file")
     return parse_robot(data, where, base)
 
 

@@ -15,13 +15,12 @@ Scalar laws accept floats, NumPy arrays and CasADi expressions.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
-from pathlib import Path
 
 from vine_plan.errors import InvalidInputError, field_error
+from vine_plan.io import parse_toml, read_toml
 from vine_plan.models._ops import ops
 from vine_plan.models.fingers import Cubic, check_monotone_table
 from vine_plan.robot import RobotSpec
@@ -167,18 +166,11 @@ def _series(d: dict, where: str, table: str, key: str) -> list[float]:
 def load_coupling(path: str = "builtin") -> Coupling:
     """Load coupling data: ``builtin`` (estimates shipped with the package) or a file path."""
     if path == "builtin":
-        text = (resources.files("vine_plan") / "data" / "body_coupling.toml").read_text(encoding="utf-8")
         where = "body_coupling.toml"
+        d = parse_toml((resources.files("vine_plan") / "data" / where).read_text(encoding="utf-8"), where)
     else:
         where = path
-        try:
-            text = Path(path).read_text(encoding="utf-8")
-        except OSError as e:
-            raise InvalidInputError(f"{path}: cannot read coupling file: {e.strerror}") from e
-    try:
-        d = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise InvalidInputError(f"{where}: not valid TOML: {e}") from e
+        d = read_toml(path, "coupling file")
     ps = _series(d, where, "stiffness", "body_pressure_kpa")
     k = _series(d, where, "stiffness", "stiffness_n_mm")
     pp = _series(d, where, "pullout", "body_pressure_kpa")

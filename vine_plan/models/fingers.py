@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from pathlib import Path
@@ -25,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from vine_plan.errors import InvalidInputError, field_error
+from vine_plan.io import read_toml
 from vine_plan.models._ops import ops
 from vine_plan.robot import resolve_finger_design
 from vine_plan.units import DEG, KPA, MM
@@ -238,11 +238,7 @@ def load_finger(design: str | Path, relative_to: Path | None = None) -> FingerDe
 
 @lru_cache(maxsize=64)
 def _load_finger_file(path: str, _mtime_ns: int) -> FingerDesign:
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise InvalidInputError(f"{path}: not valid TOML: {e}") from e
-    return parse_finger(data, path)
+    return parse_finger(read_toml(path, "finger file"), path)
 
 
 def finger_of(robot, finger_set: str) -> FingerDesign:

@@ -14,13 +14,13 @@ plane, conservative otherwise (documented in ``docs/object_format.md``).
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from vine_plan.errors import InvalidInputError, field_error
+from vine_plan.io import read_toml
 from vine_plan.units import GRAM, MM
 
 OBJECT_SCHEMA = "vine_plan.object/1"
@@ -181,14 +181,7 @@ def parse_object(d: dict, where: str = "<object>") -> ObjectSpec:
 
 def load_object(path: str | Path) -> ObjectSpec:
     """Load and validate an object file."""
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise InvalidInputError(f"{p}: cannot read object file: {e.strerror}") from e
-    except tomllib.TOMLDecodeError as e:
-        raise InvalidInputError(f"{p}: not valid TOML: {e}") from e
-    return parse_object(data, str(p))
+    return parse_object(read_toml(path, "object file"), str(path))
 
 
 def check_object_outside_robot(obj: ObjectSpec, robot, start_tip_m, where: str = "") -> None:
