@@ -10,6 +10,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -484,6 +485,116 @@ def cmd_log_plot(args) -> int:
     return 0
 
 
+def cmd_deliver(args) -> int:
+    """Schedule payload deliveries and write the plan."""
+    from vine_plan.planning.delivery import load_delivery, schedule
+
+    robot = _robot(args)
+    prob = load_delivery(args.problem, robot)
+    order = [o.strip() for o in args.order.split(",")] if args.order else None
+    sched = schedule(robot, prob, order)
+    d = {k: (float(v) if isinstance(v, np.floating) else v) for k, v in sched.to_dict(prob).items()}
+    if args.output:
+        sched.plan.save(args.output)
+        d["plan_file"] = args.output
+    if args.plot:
+        from vine_plan.viz import delivery_figure, save_figure
+
+        save_figure(delivery_figure(robot, prob, sched), args.plot)
+        d["figure"] = args.plot
+    if args.json:
+        _print_json(d)
+        return 0
+    print(f"delivery {prob.name}: {len(prob.payloads)} payloads, {len(prob.targets)} targets, {d['method']}")
+    for p, t in d["assignment"].items():
+        print(f"  {p:<16} -> {t}")
+    quality = "optimal" if d["optimal"] else "not proven optimal"
+    written = f"; plan written to {args.output}" if args.output else ""
+    print(
+        f"total {d['total_time_s']:.2f} s (bound {d['bound_s']:.2f} s, {quality}), "
+        f"solved in {d['solve_time_ms']:.1f} ms{written}"
+    )
+    return 0
+
+
+def cmd_preposition(args) -> int:
+    """Where to place a tool before entering an opening by eversion alone."""
+    from vine_plan.planning.delivery import preposition
+
+    robot = _robot(args)
+    start = _start_state(robot, args)
+    d = preposition(robot, args.tool, args.growth_mm * MM, start)
+    if args.json:
+        _print_json(d)
+    else:
+        print(
+            f"cycle {d['cycle_mm']:+.1f} mm before entry: {args.tool} at {d['tool_offset_before_mm']:.1f} mm from "
+            f"the distal point, reaching it after {d['growth_mm']:.0f} mm of eversion growth"
+        )
+        for r in d["reasons"]:
+            print(f"  infeasible: {r}")
+    if not d["feasible"]:
+        raise InfeasibleError("pre-positioning is infeasible: " + "; ".join(d["reasons"]), tuple(d["reasons"]))
+    return 0
+
+
+def cmd_batch(args) -> int:
+    """Plan many problem files on a local pool or on Ray."""
+    import csv
+
+    from vine_plan.batch import expand, run_batch
+
+    files = expand(args.path)
+    bar = None
+    if not args.json and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(files), unit="problem", desc=f"batch ({args.engine})")
+    t0 = time.perf_counter()
+    try:
+        rows = run_batch(
+            files,
+            args.engine,
+            args.workers,
+            args.robot,
+            args.address,
+            progress=(lambda k: bar.update(k)) if bar else None,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t0
+    if args.csv:
+        import io as _io
+
+        from vine_plan.io import atomic_write_text
+
+        buf = _io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=["problem", "kind", "feasible", "summary", "reason", "solve_time_ms"])
+        w.writeheader()
+        w.writerows(rows)
+        atomic_write_text(args.csv, buf.getvalue())
+    if args.json:
+        _print_json(
+            {
+                "engine": args.engine,
+                "workers": args.workers,
+                "wall_s": round(wall, 3),
+                "problems_per_s": round(len(rows) / wall, 3),
+                "results": rows,
+            }
+        )
+        return 0
+    print(f"{'problem':<48}{'kind':<10}{'feasible':<10}{'ms':>9}  result")
+    for r in rows:
+        print(
+            f"{r['problem'][-47:]:<48}{r['kind']:<10}{r['feasible']!s:<10}{r['solve_time_ms']:>9.1f}  "
+            f"{r['summary'] or r['reason']}"
+        )
+    print(f"{len(rows)} problems in {wall:.2f} s on {args.engine} ({len(rows) / wall:.2f} problems/s)")
+    return 0
+
+
 # --------------------------------------------------------------------------------------
 
 
@@ -608,6 +719,33 @@ def build_parser() -> argparse.ArgumentParser:
     lp.add_argument("-o", "--output", required=True, metavar="PNG")
     _add_json_opt(lp)
     lp.set_defaults(func=cmd_log_plot)
+
+    dv = sub.add_parser("deliver", help="schedule payload deliveries into a plan file")
+    dv.add_argument("problem", help="delivery problem file (TOML)")
+    _add_robot_opt(dv)
+    dv.add_argument("-o", "--output", metavar="PLAN.json")
+    dv.add_argument("--order", metavar="A,B,...", help="evaluate this delivery order instead of optimizing")
+    dv.add_argument("--plot", metavar="PNG")
+    _add_json_opt(dv)
+    dv.set_defaults(func=cmd_deliver)
+
+    pp = sub.add_parser("preposition", help="where to place a tool before growing through an opening")
+    pp.add_argument("--tool", required=True)
+    pp.add_argument("--growth-mm", type=_finite, required=True, help="eversion growth after entry [mm]")
+    _add_start_opts(pp)
+    _add_robot_opt(pp)
+    _add_json_opt(pp)
+    pp.set_defaults(func=cmd_preposition)
+
+    bt = sub.add_parser("batch", help="plan many problem files on a local pool or on Ray")
+    bt.add_argument("path", help="folder, glob or file")
+    _add_robot_opt(bt)
+    bt.add_argument("--engine", choices=("local", "ray"), default="local")
+    bt.add_argument("--workers", type=int, default=1)
+    bt.add_argument("--address", help="Ray cluster to join (default: start a local one)")
+    bt.add_argument("--csv", metavar="FILE")
+    _add_json_opt(bt)
+    bt.set_defaults(func=cmd_batch)
 
     cal = sub.add_parser("calibrate", help="calibrate models from measurements")
     csub = cal.add_subparsers(dest="calibrate_command", required=True, parser_class=_Parser)

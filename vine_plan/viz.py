@@ -282,3 +282,41 @@ def run_figure(records: list[dict]):
         ax.legend(fontsize=7, ncol=5, loc="upper right")
     fig.tight_layout()
     return fig
+
+
+def delivery_figure(robot, prob, sched):
+    """Delivery: targets and the tip path (top and side views) beside the motor timelines."""
+    from vine_plan.robot import AXES
+
+    plt = _pyplot()
+    plan = sched.plan
+    fig, axs = plt.subplots(1, 3, figsize=(15, 5))
+    tp = plan.tip_path_mm
+    for ax, (i, j, name) in zip(axs[:2], ((2, 0, "top view (z-x)"), (2, 1, "side view (z-y)")), strict=True):
+        ax.plot(tp[:, 1 + i], tp[:, 1 + j], "k-", lw=1, label="tip path")
+        for k, tname in enumerate(sched.order):
+            t = next(x for x in prob.targets if x.name == tname)
+            ax.plot(t.tip_m[i] / MM, t.tip_m[j] / MM, "o", ms=9)
+            ax.annotate(
+                f"{k + 1}. {tname} <- {prob.payloads[k].name}",
+                (t.tip_m[i] / MM, t.tip_m[j] / MM),
+                fontsize=8,
+                xytext=(5, 5),
+                textcoords="offset points",
+            )
+        ax.plot(prob.start.tip_m[i] / MM, prob.start.tip_m[j] / MM, "ks", label="start")
+        ax.set(xlabel=f"{'xyz'[i]} [mm]", ylabel=f"{'xyz'[j]} [mm]", title=name, aspect="equal")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    for k, a in enumerate(AXES):
+        axs[2].plot(plan.motor_t_s, plan.motor_travel_mm[:, k], label=a)
+    _segment_marks(axs[2], plan)
+    axs[2].set(
+        xlabel="time [s]",
+        ylabel="travel from home [mm]",
+        title=f"{sched.total_time_s:.2f} s, {'optimal' if sched.optimal else 'heuristic'}",
+    )
+    axs[2].legend(fontsize=8)
+    axs[2].grid(alpha=0.3)
+    fig.tight_layout()
+    return fig

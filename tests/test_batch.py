@@ -1,0 +1,45 @@
+"""Batch planning on a local pool and on Ray (issue 6)."""
+
+import json
+import os
+
+import pytest
+
+from vine_plan.batch import RESULT_KEYS, expand, run_batch
+from vine_plan.cli import main
+
+FILES = expand("problems")
+
+
+def _strip(rows):
+    return [{k: r[k] for k in RESULT_KEYS} for r in rows]
+
+
+def test_local_pool_solves_every_problem_in_order():
+    """Each problem file gets a row, in input order, with its kind."""
+    rows = run_batch(FILES, "local", workers=2)
+    assert [r["problem"] for r in rows] == [str(f) for f in FILES]
+    kinds = {r["kind"] for r in rows}
+    assert kinds == {"grasp", "delivery"}
+    assert all(r["summary"] or r["reason"] for r in rows)
+
+
+def test_results_are_identical_on_one_or_two_workers_and_on_ray():
+    """Whichever engine ran them, the results agree (timings aside)."""
+    one = _strip(run_batch(FILES, "local", workers=1))
+    two = _strip(run_batch(FILES, "local", workers=2))
+    assert one == two
+    if os.environ.get("VINE_PLAN_REQUIRE_RAY") != "1":
+        pytest.importorskip("ray")
+    ray_rows = _strip(run_batch(FILES, "ray", workers=2))
+    assert ray_rows == one
+
+
+def test_cli_batch_json_and_csv(tmp_path, capsys):
+    """`batch --json` reports results and throughput; --csv writes the table."""
+    csv = tmp_path / "r.csv"
+    assert main(["batch", "problems/delivery", "--json", "--csv", str(csv)]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["results"][0]["kind"] == "delivery" and d["problems_per_s"] > 0
+    assert csv.read_text().startswith("problem,kind,feasible")
+    assert main(["batch", "no/such/*.toml"]) == 2
