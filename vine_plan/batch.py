@@ -1,6 +1,6 @@
 """Many problems at once: a local process pool, or Ray when one machine is not enough.
 
-Grasp object files and delivery problem files are told apart by their content. Each
+Grasp object files, delivery problems and task files are told apart by their content. Each
 problem is solved by :func:`solve_problem`, a pure function of the file and the robot, so
 the results are identical whichever engine ran them (timings aside, which are reported in
 their own column).
@@ -36,8 +36,13 @@ def expand(spec: str) -> list[Path]:
 
 
 def problem_kind(data: dict) -> str:
-    """``grasp`` for object files, ``delivery`` for delivery problems, else ``unknown``."""
-    if "payloads" in data or str(data.get("schema", "")).startswith("vine_plan.delivery"):
+    """``grasp``, ``delivery``, ``task``, ``robot`` (a robot description) or ``unknown``."""
+    schema = str(data.get("schema", ""))
+    if schema.startswith("vine_plan.robot"):
+        return "robot"
+    if "steps" in data or schema.startswith("vine_plan.task"):
+        return "task"
+    if "payloads" in data or schema.startswith("vine_plan.delivery"):
         return "delivery"
     if "shape" in data or str(data.get("schema", "")).startswith("vine_plan.object"):
         return "grasp"
@@ -77,8 +82,16 @@ def solve_problem(path: str, robot_file: str | None = None) -> dict:
                 f"order {','.join(sched.order)} {sched.total_time_s:.2f} s "
                 f"({'optimal' if sched.optimal else 'heuristic'})"
             )
+        elif row["kind"] == "task":
+            from vine_plan.planning.task import load_and_plan_task
+
+            _, res = load_and_plan_task(path, robot if robot_file else None)
+            row["feasible"] = True
+            row["summary"] = f"{len(res.steps)} steps, {len(res.plan.segments)} segments, {res.plan.duration_s:.2f} s"
+        elif row["kind"] == "robot":
+            row["reason"] = "a robot description, not a problem (skipped)"
         else:
-            row["reason"] = "not a grasp object or delivery problem file"
+            row["reason"] = "not a grasp, delivery or task problem file"
     except VinePlanError as e:
         row["reason"] = " ".join(str(e).split())
     row["solve_time_ms"] = round((time.perf_counter() - t0) * 1e3, 3)

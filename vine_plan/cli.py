@@ -517,6 +517,40 @@ def cmd_deliver(args) -> int:
     return 0
 
 
+def cmd_task(args) -> int:
+    """Plan a task file into one plan."""
+    from vine_plan.planning.task import load_and_plan_task
+    from vine_plan.robot import load_robot
+
+    robot = load_robot(args.robot) if args.robot else None
+    robot, res = load_and_plan_task(args.task, robot)
+    d = {
+        "task": res.name,
+        "robot": robot.name,
+        "duration_s": round(res.plan.duration_s, 3),
+        "segments": len(res.plan.segments),
+        "steps": res.steps,
+    }
+    if args.output:
+        res.plan.save(args.output)
+        d["plan_file"] = args.output
+    if args.plot:
+        from vine_plan.viz import plan_figure, save_figure
+
+        save_figure(plan_figure(robot, res.plan, f"task {res.name}"), args.plot)
+        d["figure"] = args.plot
+    if args.json:
+        _print_json(d)
+        return 0
+    print(f"task {res.name} on {robot.name}: {len(res.steps)} steps, {d['segments']} segments, {d['duration_s']:.2f} s")
+    for s in res.steps:
+        extra = {k: v for k, v in s.items() if k not in ("step", "kind")}
+        print(f"  {s['step']:>3}. {s['kind']:<12} {extra if extra else ''}")
+    if args.output:
+        print(f"plan written to {args.output}")
+    return 0
+
+
 def cmd_preposition(args) -> int:
     """Where to place a tool before entering an opening by eversion alone."""
     from vine_plan.planning.delivery import preposition
@@ -728,6 +762,14 @@ def build_parser() -> argparse.ArgumentParser:
     dv.add_argument("--plot", metavar="PNG")
     _add_json_opt(dv)
     dv.set_defaults(func=cmd_deliver)
+
+    tk = sub.add_parser("task", help="plan a task (a sequence of steps) into one plan file")
+    tk.add_argument("task", help="task file (TOML)")
+    _add_robot_opt(tk)
+    tk.add_argument("-o", "--output", metavar="PLAN.json")
+    tk.add_argument("--plot", metavar="PNG")
+    _add_json_opt(tk)
+    tk.set_defaults(func=cmd_task)
 
     pp = sub.add_parser("preposition", help="where to place a tool before growing through an opening")
     pp.add_argument("--tool", required=True)

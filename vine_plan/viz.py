@@ -320,3 +320,33 @@ def delivery_figure(robot, prob, sched):
     axs[2].grid(alpha=0.3)
     fig.tight_layout()
     return fig
+
+
+def plan_figure(robot, plan, title: str = ""):
+    """Any plan: the tip path (top and side views) beside the motor and pressure timelines."""
+    from vine_plan.robot import AXES
+
+    plt = _pyplot()
+    fig, axs = plt.subplots(2, 2, figsize=(13, 8))
+    tp = plan.tip_path_mm
+    for ax, (i, j, name) in zip(axs[:, 0], ((2, 0, "top view (z-x)"), (2, 1, "side view (z-y)")), strict=True):
+        ax.plot(tp[:, 1 + i], tp[:, 1 + j], "k.-", lw=1, ms=2, label="tip path")
+        ax.plot(tp[0, 1 + i], tp[0, 1 + j], "gs", label="start")
+        ax.plot(tp[-1, 1 + i], tp[-1, 1 + j], "r^", label="end")
+        ax.set(xlabel=f"{'xyz'[i]} [mm]", ylabel=f"{'xyz'[j]} [mm]", title=name)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    for k, a in enumerate(AXES):
+        axs[0, 1].plot(plan.motor_t_s, plan.motor_travel_mm[:, k], label=a)
+    _segment_marks(axs[0, 1], plan)
+    axs[0, 1].set(ylabel="travel from home [mm]", title="Motor timelines")
+    for k, ch in enumerate(plan.pressure_channels):
+        axs[1, 1].plot(plan.pressure_t_s, plan.pressure_kpa[:, k], label=ch)
+    _segment_marks(axs[1, 1], plan)
+    axs[1, 1].set(xlabel="time [s]", ylabel="pressure [kPa]", title="Pressure timelines")
+    for ax in axs[:, 1]:
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
