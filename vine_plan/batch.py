@@ -40,6 +40,8 @@ def problem_kind(data: dict) -> str:
     schema = str(data.get("schema", ""))
     if schema.startswith("vine_plan.robot"):
         return "robot"
+    if schema.startswith("vine_plan.bench"):
+        return "bench"
     if "steps" in data or schema.startswith("vine_plan.task"):
         return "task"
     if "payloads" in data or schema.startswith("vine_plan.delivery"):
@@ -90,6 +92,8 @@ def solve_problem(path: str, robot_file: str | None = None) -> dict:
             row["summary"] = f"{len(res.steps)} steps, {len(res.plan.segments)} segments, {res.plan.duration_s:.2f} s"
         elif row["kind"] == "robot":
             row["reason"] = "a robot description, not a problem (skipped)"
+        elif row["kind"] == "bench":
+            row["reason"] = "a benchmark-suite evaluation, not a plan: run it with vine-plan bench (skipped)"
         else:
             row["reason"] = "not a grasp, delivery or task problem file"
     except VinePlanError as e:
@@ -105,8 +109,11 @@ def run_batch(
     robot_file: str | None = None,
     address: str | None = None,
     progress=None,
+    fn=None,
 ) -> list[dict]:
-    """Solve every problem; rows come back in input order."""
+    """Solve every problem with ``fn(path, robot_file)`` (default :func:`solve_problem`); rows come
+    back in input order."""
+    fn = fn or solve_problem
     if workers < 1:
         raise InvalidInputError(f"--workers = {workers}: must be >= 1")
     files = [str(p) for p in paths]
@@ -115,7 +122,7 @@ def run_batch(
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futs = {pool.submit(solve_problem, f, robot_file): i for i, f in enumerate(files)}
+            futs = {pool.submit(fn, f, robot_file): i for i, f in enumerate(files)}
             for fut in as_completed(futs):
                 rows[futs[fut]] = fut.result()
                 if progress:
@@ -130,7 +137,7 @@ def run_batch(
             kw = {"address": address} if address else {"num_cpus": workers}
             ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **kw)
         try:
-            remote = ray.remote(solve_problem)
+            remote = ray.remote(fn)
             refs = {remote.remote(f, robot_file): i for i, f in enumerate(files)}
             pending = list(refs)
             while pending:

@@ -551,6 +551,86 @@ def cmd_task(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    """Run the benchmark suite and compare every outcome with its expectation."""
+    import csv
+    import io as _io
+
+    from vine_plan.batch import expand, run_batch
+    from vine_plan.bench import evaluate_problem, markdown, summarize, update_readme
+
+    files = expand(args.path)
+    bar = None
+    if not args.json and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(files), unit="problem", desc=f"bench ({args.engine})")
+    try:
+        rows = run_batch(
+            files,
+            args.engine,
+            args.workers,
+            args.robot,
+            args.address,
+            progress=(lambda k: bar.update(k)) if bar else None,
+            fn=evaluate_problem,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    summ = summarize(rows)
+    if args.csv:
+        from vine_plan.io import atomic_write_text
+
+        buf = _io.StringIO()
+        w = csv.DictWriter(
+            buf, fieldnames=["name", "kind", "expected", "got", "metric", "passed", "solve_time_ms", "source"]
+        )
+        w.writeheader()
+        w.writerows(rows)
+        atomic_write_text(args.csv, buf.getvalue())
+    if args.update_readme:
+        update_readme(
+            Path(args.update_readme),
+            markdown(rows, summ, f"vine-plan bench {args.path} --update-readme {args.update_readme}"),
+        )
+    if args.json:
+        _print_json(
+            {
+                "problems": [
+                    {
+                        "name": r["name"],
+                        "kind": r["kind"],
+                        "passed": r["passed"],
+                        "solve_time_ms": r["solve_time_ms"],
+                        "expected": r["expected"],
+                        "got": r["got"],
+                        "metric": r["metric"],
+                    }
+                    for r in rows
+                ],
+                "summary": summ,
+            }
+        )
+    else:
+        print(f"{'problem':<40}{'kind':<12}{'result':<7}{'ms':>9}  metric / difference")
+        for r in rows:
+            name = Path(r["name"]).as_posix().split("problems/")[-1]
+            print(
+                f"{name[-39:]:<40}{r['kind']:<12}{'pass' if r['passed'] else 'FAIL':<7}{r['solve_time_ms']:>9.0f}  "
+                f"{r['metric'] if r['passed'] else r['got']}"
+            )
+        print(
+            f"{summ['passed']} passed, {summ['failed']} failed; solve time p50 {summ['p50_ms']:.0f} ms, "
+            f"p95 {summ['p95_ms']:.0f} ms"
+        )
+    if summ["failed"]:
+        failed = [Path(r["name"]).name for r in rows if not r["passed"]]
+        print(f"vine-plan: bench: outcomes differ from their expectations: {', '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def cmd_preposition(args) -> int:
     """Where to place a tool before entering an opening by eversion alone."""
     from vine_plan.planning.delivery import preposition
@@ -762,6 +842,17 @@ def build_parser() -> argparse.ArgumentParser:
     dv.add_argument("--plot", metavar="PNG")
     _add_json_opt(dv)
     dv.set_defaults(func=cmd_deliver)
+
+    bn = sub.add_parser("bench", help="run the benchmark problem suite against its expectations")
+    bn.add_argument("path", nargs="?", default="problems", help="suite folder, glob or file (default: problems)")
+    _add_robot_opt(bn)
+    bn.add_argument("--engine", choices=("local", "ray"), default="local")
+    bn.add_argument("--workers", type=int, default=2)
+    bn.add_argument("--address", help="Ray cluster to join")
+    bn.add_argument("--csv", metavar="FILE")
+    bn.add_argument("--update-readme", metavar="README", help="rewrite the README's results section")
+    _add_json_opt(bn)
+    bn.set_defaults(func=cmd_bench)
 
     tk = sub.add_parser("task", help="plan a task (a sequence of steps) into one plan file")
     tk.add_argument("task", help="task file (TOML)")

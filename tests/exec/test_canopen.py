@@ -57,7 +57,8 @@ def test_grasp_plan_runs_on_canopen(robot, grasp_plan):
     finally:
         be.close()
     assert res.succeeded, res.reason
-    assert np.abs(sim.encoder_counts() - grasp_plan.motor_counts[-1]).max() < 200
+    goal = 0.2e-3 * robot.counts_per_m  # the executor's goal tolerance (0.2 mm per axis)
+    assert np.all(np.abs(sim.encoder_counts() - grasp_plan.motor_counts[-1]) <= goal)
 
 
 @pytest.mark.parametrize(

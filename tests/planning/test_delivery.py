@@ -29,18 +29,9 @@ PAPER = "problems/delivery/paper_two_payloads.toml"
 
 
 def random_problem(seed: int, n_targets: int, n_payloads: int) -> dict:
-    rng = np.random.default_rng(seed)
-    targets = [
-        {
-            "name": f"T{i}",
-            "tip_mm": [float(rng.uniform(-80, 80)), float(rng.uniform(-80, 80)), float(rng.uniform(420, 560))],
-        }
-        for i in range(n_targets)
-    ]
-    payloads = [
-        {"name": f"P{i}", "material_mm": -180.0 - 45.0 * i, "mass_g": 5, "size_mm": 20} for i in range(n_payloads)
-    ]
-    return {"name": f"random_{seed}", "assignment": "pool", "targets": targets, "payloads": payloads}
+    from vine_plan.planning.delivery import random_instance
+
+    return random_instance(seed, n_targets, n_payloads)
 
 
 def test_paper_two_payload_delivery_plans_and_runs_on_the_twin():

@@ -94,8 +94,28 @@ def _num(d, key, where, unit, lo=None, default=...):
     return float(v)
 
 
+def random_instance(seed: int, n_targets: int, n_payloads: int, spacing_mm: float = 45.0) -> dict:
+    """A seeded random delivery problem (targets in front of the prototype, payloads in the tail)."""
+    rng = np.random.default_rng(seed)
+    targets = [
+        {
+            "name": f"T{i}",
+            "tip_mm": [float(rng.uniform(-80, 80)), float(rng.uniform(-80, 80)), float(rng.uniform(420, 560))],
+        }
+        for i in range(n_targets)
+    ]
+    payloads = [
+        {"name": f"P{i}", "material_mm": -180.0 - spacing_mm * i, "mass_g": 5, "size_mm": 20} for i in range(n_payloads)
+    ]
+    return {"name": f"random_{seed}", "assignment": "pool", "targets": targets, "payloads": payloads}
+
+
 def parse_delivery(d: dict, robot: RobotSpec, where: str = "<delivery>") -> DeliveryProblem:
     """Validate a parsed delivery table."""
+    if "generate" in d:  # a seeded random instance: generate = {seed, targets, payloads}
+        g = d["generate"]
+        gen = random_instance(int(g.get("seed", 0)), int(g.get("targets", 4)), int(g.get("payloads", 3)))
+        d = {**gen, **{k: v for k, v in d.items() if k != "generate"}}
     if d.get("schema", DELIVERY_SCHEMA) != DELIVERY_SCHEMA:
         raise field_error(where, "schema", d.get("schema"), f"must be {DELIVERY_SCHEMA!r}")
     mode = d.get("assignment", "pool")
