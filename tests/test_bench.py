@@ -21,10 +21,10 @@ def test_the_whole_suite_passes(capsys):
 
 
 def test_the_suite_passes_on_ray(capsys):
-    """The same run on the Ray engine (a local cluster) passes too."""
+    """The same whole-suite run on the Ray engine (a local cluster) passes too."""
     if os.environ.get("VINE_PLAN_REQUIRE_RAY") != "1":
         pytest.importorskip("ray")
-    code = main(["bench", "problems/grasp", "--engine", "ray", "--workers", "2", "--json"])
+    code = main(["bench", "problems", "--engine", "ray", "--workers", "2", "--json"])
     d = json.loads(capsys.readouterr().out)
     assert code == 0 and d["summary"]["failed"] == 0
 
