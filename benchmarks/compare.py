@@ -23,10 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from delivery import instance, robot_without_tools
 from grasp import grid_search, slsqp
 
-from vine_plan.exec.backend import SimBackend, VirtualClock
-from vine_plan.exec.executor import ExecConfig, Executor
-from vine_plan.exec.trajectories import EXCURSION_MM, PAPER_ERRORS_MM, trajectory_plan, waypoint_error
-from vine_plan.exec.twin import DriftModel, TwinConfig
+from vine_plan.exec.trajectories import EXCURSION_MM, PAPER_ERRORS_MM, trajectory_errors
 from vine_plan.models.kinematics import TipState, counts_to_travel
 from vine_plan.models.objects import load_object
 from vine_plan.planning.delivery import _held_karp, _heuristic, cost_tensor, parse_delivery
@@ -88,17 +85,10 @@ def timing_vs_paper(robot) -> None:
 def loop_vs_paper(robot) -> None:
     print("\n3. execution on the twin: open vs closed loop, paper's open loop (3 seeds)")
     for name in ("H", "plus", "axial", "cycling"):
-        plan, pts = trajectory_plan(robot, name)
-        pressures = {k: v * 1e3 for k, v in plan.start["pressure_kpa"].items()}
-        err = {}
-        for closed in (False, True):
-            e = []
-            for seed in range(3):
-                be = SimBackend(robot, pts[0], plan.motor_counts[0], pressures, TwinConfig(drift=DriftModel(seed=seed)))
-                ex = Executor(robot, be, ExecConfig(closed_loop=closed), clock=VirtualClock())
-                ex.run(plan)
-                e.append(waypoint_error(name, ex.true_at_segment_end, pts[1:]).mean_mm)
-            err[closed] = float(np.mean(e))
+        err = {
+            closed: float(np.mean([e.mean_mm for e in trajectory_errors(robot, name, 3, closed)]))
+            for closed in (False, True)
+        }
         p = PAPER_ERRORS_MM[name]
         print(
             f"   {name:<8} paper {p:5.1f} mm ({100 * p / EXCURSION_MM[name]:.1f}%), open {err[False]:5.2f} mm, "

@@ -14,10 +14,7 @@ import argparse
 
 import numpy as np
 
-from vine_plan.exec.backend import SimBackend, VirtualClock
-from vine_plan.exec.executor import ExecConfig, Executor
-from vine_plan.exec.trajectories import EXCURSION_MM, PAPER_ERRORS_MM, trajectory_plan, waypoint_error
-from vine_plan.exec.twin import DriftModel, TwinConfig
+from vine_plan.exec.trajectories import EXCURSION_MM, PAPER_ERRORS_MM, trajectory_errors
 from vine_plan.robot import default_robot
 
 
@@ -28,18 +25,9 @@ def main() -> None:
     robot = default_robot()
     print(f"{'trajectory':<11}{'paper open':>17}{'twin open loop':>22}{'twin closed loop':>24}{'open/closed':>13}")
     for name in ("H", "plus", "axial", "cycling"):
-        plan, pts = trajectory_plan(robot, name)
-        pressures = {k: v * 1e3 for k, v in plan.start["pressure_kpa"].items()}
         means = {}
         for closed in (False, True):
-            errs = []
-            for seed in range(args.seeds):
-                be = SimBackend(robot, pts[0], plan.motor_counts[0], pressures, TwinConfig(drift=DriftModel(seed=seed)))
-                ex = Executor(robot, be, ExecConfig(closed_loop=closed), clock=VirtualClock())
-                res = ex.run(plan)
-                if not res.succeeded:
-                    raise SystemExit(f"{name}: {res.reason}")
-                errs.append(waypoint_error(name, ex.true_at_segment_end, pts[1:]).mean_mm)
+            errs = [e.mean_mm for e in trajectory_errors(robot, name, args.seeds, closed)]
             means[closed] = (float(np.mean(errs)), float(np.std(errs)))
         ex_mm = EXCURSION_MM[name]
         p = PAPER_ERRORS_MM[name]

@@ -90,26 +90,14 @@ def _grasp(data, path, robot) -> tuple[dict, str]:
 
 
 def _kinematics(data) -> tuple[dict, str]:
-    from vine_plan.exec.backend import SimBackend, VirtualClock
-    from vine_plan.exec.executor import ExecConfig, Executor
-    from vine_plan.exec.trajectories import trajectory_plan, waypoint_error
-    from vine_plan.exec.twin import DriftModel, TwinConfig
+    from vine_plan.exec.trajectories import trajectory_errors
     from vine_plan.robot import default_robot
 
     robot = default_robot()
-    name = data["trajectory"]
-    plan, pts = trajectory_plan(robot, name)
-    pressures = {k: v * 1e3 for k, v in plan.start["pressure_kpa"].items()}
+    seeds = int(data.get("seeds", 5))
     out = {}
     for closed in (False, True):
-        errs = []
-        for seed in range(int(data.get("seeds", 5))):
-            be = SimBackend(robot, pts[0], plan.motor_counts[0], pressures, TwinConfig(drift=DriftModel(seed=seed)))
-            ex = Executor(robot, be, ExecConfig(closed_loop=closed), clock=VirtualClock())
-            r = ex.run(plan)
-            if not r.succeeded:
-                raise VinePlanError(f"{name}: {r.reason}")
-            errs.append(waypoint_error(name, ex.true_at_segment_end, pts[1:]).percent)
+        errs = [e.percent for e in trajectory_errors(robot, data["trajectory"], seeds, closed)]
         out["closed_loop_percent" if closed else "open_loop_percent"] = round(float(np.mean(errs)), 4)
     metric = (
         f"open {out['open_loop_percent']:.2f}% (paper {data.get('paper_percent', '?')}%), "

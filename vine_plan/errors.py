@@ -39,3 +39,25 @@ def field_error(where: str, field: str, value: object, allowed: str) -> InvalidI
     """Build the one-line error that names the place, the field, the value and what is allowed."""
     prefix = f"{where}: " if where else ""
     return InvalidInputError(f"{prefix}{field} = {value!r}: {allowed}")
+
+
+def number_field(
+    d: dict, key: str, where: str, unit: str, *, lo: float | None = None, lo_open: bool = False, default: object = ...
+) -> float:
+    """A finite number from a parsed file table, else a one-line error naming the field.
+
+    ``lo`` bounds it from below (excluded when ``lo_open``); a missing key takes ``default``
+    or is an error when no default is given.
+    """
+    import math
+
+    if key not in d:
+        if default is ...:
+            raise field_error(where, key, None, f"missing: this field is required [{unit}]")
+        return default  # type: ignore[return-value]
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise field_error(where, key, v, f"must be a finite number [{unit}]")
+    if lo is not None and (v <= lo if lo_open else v < lo):
+        raise field_error(where, key, v, f"must be {'>' if lo_open else '>='} {lo:g} [{unit}]")
+    return float(v)

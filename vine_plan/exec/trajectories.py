@@ -69,3 +69,24 @@ def waypoint_error(name: str, true_states: list[TipState], commanded: list[TipSt
         errs = [float(np.linalg.norm(t.tip_m - c.tip_m)) for t, c in zip(true_states, commanded, strict=True)]
     mean = float(np.mean(errs)) / MM
     return TrajectoryError(name, mean, 100.0 * mean / EXCURSION_MM[name])
+
+
+def trajectory_errors(robot: RobotSpec, name: str, seeds: int, closed_loop: bool) -> list[TrajectoryError]:
+    """Run a validation trajectory on the twin (calibrated drift, one seed per run) and measure
+    each run's mean waypoint error."""
+    from vine_plan.errors import ExecutionError
+    from vine_plan.exec.backend import SimBackend, VirtualClock
+    from vine_plan.exec.executor import ExecConfig, Executor
+    from vine_plan.exec.twin import DriftModel, TwinConfig
+
+    plan, pts = trajectory_plan(robot, name)
+    pressures = {k: v * 1e3 for k, v in plan.start["pressure_kpa"].items()}
+    out = []
+    for seed in range(seeds):
+        be = SimBackend(robot, pts[0], plan.motor_counts[0], pressures, TwinConfig(drift=DriftModel(seed=seed)))
+        ex = Executor(robot, be, ExecConfig(closed_loop=closed_loop), clock=VirtualClock())
+        res = ex.run(plan)
+        if not res.succeeded:
+            raise ExecutionError(f"{name} (seed {seed}): {res.reason}")
+        out.append(waypoint_error(name, ex.true_at_segment_end, pts[1:]))
+    return out

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vine_plan.errors import InvalidInputError, field_error
+from vine_plan.errors import InvalidInputError, field_error, number_field
 from vine_plan.io import read_toml
 from vine_plan.units import GRAM, MM
 
@@ -103,18 +103,7 @@ def _vec(raw, where, field, n=3, unit="mm", nonzero=False):
 
 
 def _num(d, key, where, unit, *, positive=True, default=...):
-    if key not in d:
-        if default is ...:
-            raise field_error(where, key, None, f"missing: this field is required [{unit}]")
-        return default
-    v = d[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise field_error(where, key, v, f"must be a finite number [{unit}]")
-    if positive and v <= 0:
-        raise field_error(where, key, v, f"must be > 0 [{unit}]")
-    if not positive and v < 0:
-        raise field_error(where, key, v, f"must be >= 0 [{unit}]")
-    return float(v)
+    return number_field(d, key, where, unit, lo=0.0, lo_open=positive, default=default)
 
 
 ALLOWED = {

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vine_plan.errors import InfeasibleError, InvalidInputError, field_error
+from vine_plan.errors import InfeasibleError, InvalidInputError, field_error, number_field
 from vine_plan.io import read_toml
 from vine_plan.models.body import collapse_margin
 from vine_plan.models.kinematics import TipState, ik_travel, validate_tip
@@ -82,16 +82,7 @@ class DeliveryProblem:
 
 
 def _num(d, key, where, unit, lo=None, default=...):
-    if key not in d:
-        if default is ...:
-            raise field_error(where, key, None, f"missing: this field is required [{unit}]")
-        return default
-    v = d[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise field_error(where, key, v, f"must be a finite number [{unit}]")
-    if lo is not None and v < lo:
-        raise field_error(where, key, v, f"must be >= {lo:g} [{unit}]")
-    return float(v)
+    return number_field(d, key, where, unit, lo=lo, default=default)
 
 
 def random_instance(seed: int, n_targets: int, n_payloads: int, spacing_mm: float = 45.0) -> dict:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vine_plan.errors import InfeasibleError, InvalidInputError, field_error
+from vine_plan.errors import InfeasibleError, InvalidInputError, field_error, number_field
 from vine_plan.io import read_toml
 from vine_plan.models.body import collapse_margin, max_unsupported_span
 from vine_plan.models.camera import view_direction
@@ -110,14 +110,7 @@ class _Planner:
 
 
 def _num(d, key, where, unit, default=...):
-    if key not in d:
-        if default is ...:
-            raise field_error(where, key, None, f"missing: this step needs it [{unit}]")
-        return default
-    v = d[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise field_error(where, key, v, f"must be a finite number [{unit}]")
-    return float(v)
+    return number_field(d, key, where, unit, default=default)
 
 
 def _vec(d, key, where):
