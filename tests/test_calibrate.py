@@ -110,3 +110,18 @@ def test_cli_bad_samples_exit_2(tmp_path, capsys):
     assert main(["calibrate", "finger", str(f), "-o", str(tmp_path / "o.toml")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "must be a number" in err
+
+
+def test_atomic_writes_respect_the_umask(tmp_path):
+    """Files written atomically get the usual permissions (not mkstemp's 0600)."""
+    import os
+
+    from vine_plan.io import atomic_write_text
+
+    old = os.umask(0o022)
+    try:
+        p = atomic_write_text(tmp_path / "x.txt", "hi")
+    finally:
+        os.umask(old)
+    assert p.read_text() == "hi" and (p.stat().st_mode & 0o777) == 0o644
+    assert not [f for f in tmp_path.iterdir() if f.name.endswith(".tmp")]

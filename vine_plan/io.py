@@ -17,6 +17,9 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     if not folder.is_dir():
         raise InvalidInputError(f"{p}: cannot write: folder {folder} does not exist")
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=folder)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; the result should read like any new file
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
