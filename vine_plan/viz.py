@@ -32,6 +32,9 @@ def save_figure(fig, path: str | Path) -> Path:
         raise InvalidInputError(f"{p}: cannot write: folder {p.parent} does not exist")
     fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=p.suffix or ".png", dir=p.parent or ".")
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
     try:
         fig.savefig(tmp, dpi=120, bbox_inches="tight")
         os.replace(tmp, p)
