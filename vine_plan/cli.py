@@ -553,42 +553,12 @@ def cmd_task(args) -> int:
 
 def cmd_bench(args) -> int:
     """Run the benchmark suite and compare every outcome with its expectation."""
-    import csv
-    import io as _io
-
-    from vine_plan.batch import expand, run_batch
     from vine_plan.bench import evaluate_problem, markdown, summarize, update_readme
 
-    files = expand(args.path)
-    bar = None
-    if not args.json and sys.stderr.isatty():
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(files), unit="problem", desc=f"bench ({args.engine})")
-    try:
-        rows = run_batch(
-            files,
-            args.engine,
-            args.workers,
-            args.robot,
-            args.address,
-            progress=(lambda k: bar.update(k)) if bar else None,
-            fn=evaluate_problem,
-        )
-    finally:
-        if bar is not None:
-            bar.close()
+    rows, _ = _run_files(args, "bench", evaluate_problem)
     summ = summarize(rows)
     if args.csv:
-        from vine_plan.io import atomic_write_text
-
-        buf = _io.StringIO()
-        w = csv.DictWriter(
-            buf, fieldnames=["name", "kind", "expected", "got", "metric", "passed", "solve_time_ms", "source"]
-        )
-        w.writeheader()
-        w.writerows(rows)
-        atomic_write_text(args.csv, buf.getvalue())
+        _write_csv(args.csv, rows, ["name", "kind", "expected", "got", "metric", "passed", "solve_time_ms", "source"])
     if args.update_readme:
         update_readme(
             Path(args.update_readme),
@@ -652,10 +622,8 @@ def cmd_preposition(args) -> int:
     return 0
 
 
-def cmd_batch(args) -> int:
-    """Plan many problem files on a local pool or on Ray."""
-    import csv
-
+def _run_files(args, what: str, fn=None) -> tuple[list[dict], float]:
+    """Expand ``args.path`` and run every file on the chosen engine, with a progress bar."""
     from vine_plan.batch import expand, run_batch
 
     files = expand(args.path)
@@ -663,7 +631,7 @@ def cmd_batch(args) -> int:
     if not args.json and sys.stderr.isatty():
         from tqdm import tqdm
 
-        bar = tqdm(total=len(files), unit="problem", desc=f"batch ({args.engine})")
+        bar = tqdm(total=len(files), unit="problem", desc=f"{what} ({args.engine})")
     t0 = time.perf_counter()
     try:
         rows = run_batch(
@@ -673,21 +641,33 @@ def cmd_batch(args) -> int:
             args.robot,
             args.address,
             progress=(lambda k: bar.update(k)) if bar else None,
+            fn=fn,
         )
     finally:
         if bar is not None:
             bar.close()
-    wall = time.perf_counter() - t0
+    return rows, time.perf_counter() - t0
+
+
+def _write_csv(path: str, rows: list[dict], fields: list[str]) -> None:
+    """A results table as CSV, written atomically."""
+    import csv
+    import io as _io
+
+    from vine_plan.io import atomic_write_text
+
+    buf = _io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write_text(path, buf.getvalue())
+
+
+def cmd_batch(args) -> int:
+    """Plan many problem files on a local pool or on Ray."""
+    rows, wall = _run_files(args, "batch")
     if args.csv:
-        import io as _io
-
-        from vine_plan.io import atomic_write_text
-
-        buf = _io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=["problem", "kind", "feasible", "summary", "reason", "solve_time_ms"])
-        w.writeheader()
-        w.writerows(rows)
-        atomic_write_text(args.csv, buf.getvalue())
+        _write_csv(args.csv, rows, ["problem", "kind", "feasible", "summary", "reason", "solve_time_ms"])
     if args.json:
         _print_json(
             {
