@@ -4,6 +4,8 @@ SI units inside (m, rad, s, N, Pa); files, CLI and plots speak mm, kPa and degre
 """
 
 from vine_plan.errors import ExecutionError, InfeasibleError, InvalidInputError, VinePlanError
+from vine_plan.exec.backend import DryRunBackend, SimBackend, VirtualClock
+from vine_plan.exec.executor import ExecConfig, Executor, RunResult, RunStatus
 from vine_plan.models.kinematics import (
     FKResult,
     TipState,
@@ -26,22 +28,39 @@ from vine_plan.models.modes import (
     steering,
     wall_retraction,
 )
+from vine_plan.models.objects import ObjectSpec, load_object
+from vine_plan.plan import Plan, load_plan
+from vine_plan.planning.delivery import load_delivery, preposition, schedule
+from vine_plan.planning.grasp import GraspResult, plan_grasp
+from vine_plan.planning.task import load_and_plan_task, plan_task
+from vine_plan.planning.tasks import PlanBuilder
 from vine_plan.robot import AXES, RobotSpec, Tool, default_robot, load_robot
 
 __version__ = "0.1.0"
 
 __all__ = [
     "AXES",
+    "DryRunBackend",
+    "ExecConfig",
     "ExecutionError",
+    "Executor",
     "FKResult",
+    "GraspResult",
     "InfeasibleError",
     "InvalidInputError",
     "Inventory",
     "Move",
+    "ObjectSpec",
+    "Plan",
+    "PlanBuilder",
     "RobotSpec",
+    "RunResult",
+    "RunStatus",
+    "SimBackend",
     "TipState",
     "Tool",
     "VinePlanError",
+    "VirtualClock",
     "__version__",
     "body_extension",
     "cycling",
@@ -52,9 +71,17 @@ __all__ = [
     "ik_travel",
     "ik_travel_casadi",
     "inventory",
+    "load_and_plan_task",
+    "load_delivery",
+    "load_object",
+    "load_plan",
     "load_robot",
     "membrane_point",
     "move_to",
+    "plan_grasp",
+    "plan_task",
+    "preposition",
+    "schedule",
     "spans",
     "state_violations",
     "steering",
