@@ -15,3 +15,15 @@ def per_call_s(fn: Callable[[], object], number: int, repeat: int = 5) -> float:
             fn()
         best = min(best, (time.perf_counter() - t0) / number)
     return best
+
+
+def median_call(fn: Callable[[], object], runs: int) -> tuple[float, object]:
+    """Median seconds per call of ``fn`` over ``runs`` calls, and the last call's result."""
+    import statistics
+
+    times, result = [], None
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), result

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import median_call
 from delivery import instance, robot_without_tools
 from grasp import grid_search, slsqp
 
@@ -44,12 +45,7 @@ def nlp_vs_baselines(robot) -> None:
         nlp = grasp_nlp(robot, "fingers_120", "enclosure")
         prm = GraspParams(robot, "fingers_120", obj, start)
         solve_grasp_nlp(nlp, prm)
-        t = []
-        for _ in range(5):
-            t0 = time.perf_counter()
-            sol = solve_grasp_nlp(nlp, prm)
-            t.append(time.perf_counter() - t0)
-        t_ip = float(np.median(t))
+        t_ip, sol = median_call(lambda nlp=nlp, prm=prm: solve_grasp_nlp(nlp, prm), 5)
         f_s, t_s = slsqp(nlp, prm, _initial_guess(nlp, prm))
         f_g, t_g, _ = grid_search(nlp, prm)
         print(

@@ -20,7 +20,7 @@ def test_local_pool_solves_every_problem_in_order():
     rows = run_batch(FILES, "local", workers=2)
     assert [r["problem"] for r in rows] == [str(f) for f in FILES]
     kinds = {r["kind"] for r in rows}
-    assert {"grasp", "delivery", "task"} <= kinds <= {"grasp", "delivery", "task", "robot", "bench"}
+    assert {"grasp", "delivery", "task"} <= kinds <= {"grasp", "delivery", "task", "robot", "kinematics", "design"}
     assert all(r["summary"] or r["reason"] for r in rows)
 
 

@@ -36,12 +36,15 @@ def expand(spec: str) -> list[Path]:
 
 
 def problem_kind(data: dict) -> str:
-    """``grasp``, ``delivery``, ``task``, ``robot`` (a robot description) or ``unknown``."""
+    """``grasp``, ``delivery``, ``task``, ``kinematics`` / ``design`` (suite evaluations), ``robot`` (a
+    robot description) or ``unknown``."""
     schema = str(data.get("schema", ""))
     if schema.startswith("vine_plan.robot"):
         return "robot"
-    if schema.startswith("vine_plan.bench"):
-        return "bench"
+    if schema.startswith("vine_plan.bench.kinematics"):
+        return "kinematics"
+    if schema.startswith("vine_plan.bench.design"):
+        return "design"
     if "steps" in data or schema.startswith("vine_plan.task"):
         return "task"
     if "payloads" in data or schema.startswith("vine_plan.delivery"):
@@ -92,7 +95,7 @@ def solve_problem(path: str, robot_file: str | None = None) -> dict:
             row["summary"] = f"{len(res.steps)} steps, {len(res.plan.segments)} segments, {res.plan.duration_s:.2f} s"
         elif row["kind"] == "robot":
             row["reason"] = "a robot description, not a problem (skipped)"
-        elif row["kind"] == "bench":
+        elif row["kind"] in ("kinematics", "design"):
             row["reason"] = "a benchmark-suite evaluation, not a plan: run it with vine-plan bench (skipped)"
         else:
             row["reason"] = "not a grasp, delivery or task problem file"

@@ -18,23 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
+from vine_plan.batch import problem_kind
 from vine_plan.errors import VinePlanError
 from vine_plan.io import read_toml
 from vine_plan.models.kinematics import TipState
 
 KINDS = ("grasp", "delivery", "task", "kinematics", "design")
-
-
-def bench_kind(data: dict, path: Path) -> str:
-    """The suite's kind of a problem file (by content, falling back on its folder)."""
-    from vine_plan.batch import problem_kind
-
-    schema = str(data.get("schema", ""))
-    if schema.startswith("vine_plan.bench.kinematics"):
-        return "kinematics"
-    if schema.startswith("vine_plan.bench.design"):
-        return "design"
-    return problem_kind(data)
 
 
 def _check(expected: dict, got: dict) -> tuple[bool, list[str]]:
@@ -134,7 +123,7 @@ def evaluate_problem(path: str, robot_file: str | None = None) -> dict:
     try:
         robot = load_robot(robot_file) if robot_file else default_robot()
         data = read_toml(p, "problem file")
-        kind = bench_kind(data, p)
+        kind = problem_kind(data)
         row["kind"] = kind
         row["source"] = str(data.get("source", ""))
         expected = dict(data.get("expected", {}))

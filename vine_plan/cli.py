@@ -372,6 +372,7 @@ def cmd_run(args) -> int:
     from vine_plan.exec.twin import DriftModel, TwinConfig
     from vine_plan.models.kinematics import TipState
     from vine_plan.plan import load_plan
+    from vine_plan.robot import AXES
 
     robot = _robot(args)
     plan = load_plan(args.plan, robot)
@@ -442,6 +443,7 @@ def cmd_run(args) -> int:
     s["backend"] = backend.name
     if isinstance(backend, DryRunBackend):
         s["frames"] = backend.frames
+        s["largest_step_counts"] = dict(zip(AXES, (int(v) for v in backend.max_step_counts), strict=True))
     if args.json:
         _print_json(s)
     else:
@@ -467,6 +469,7 @@ def cmd_run(args) -> int:
         ]
         if "frames" in s:
             rows.append(("would send", ", ".join(f"{v} {k}" for k, v in s["frames"].items())))
+            rows.append(("largest step / tick", ", ".join(f"{a} {v}" for a, v in s["largest_step_counts"].items())))
         for k, v in rows:
             print(f"{k:<21}{v}")
     return 0 if result.succeeded else 4

@@ -172,6 +172,9 @@ def test_cli_run_json_and_exit_codes(robot, grasp_plan, tmp_path, capsys):
         assert key in s
     assert main(["run", str(plan_file), "--fast", "--json", "--inject", "drive-fault@3"]) == 4
     assert json.loads(capsys.readouterr().out)["status"] == "aborted_by_drive_fault"
+    assert main(["run", str(plan_file), "--backend", "dry-run", "--json"]) == 0
+    dry = json.loads(capsys.readouterr().out)
+    assert dry["frames"]["sync"] == len(grasp_plan.motor_counts) and dry["largest_step_counts"]["tail"] > 0
     assert main(["run", str(plan_file), "--inject", "meteor@3"]) == 2
     assert "fault must be one of" in capsys.readouterr().err
     assert main(["run", str(plan_file), "--backend", "canopen", "--inject", "drive-fault@1"]) == 2

@@ -28,6 +28,23 @@ from vine_plan.robot import RobotSpec
 CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE, CW_QUICK_STOP, CW_FAULT_RESET = 0x06, 0x07, 0x0F, 0x02, 0x80
 
 
+def _map_sync_pdo(pdo, entries, callback=None) -> None:
+    """Configure PDO 1 of a node over SDO: map ``entries`` (index, subindex), synchronous
+    transmission (type 1), enabled; subscribe ``callback`` to its reception."""
+    pdo.read()
+    pdo[1].clear()
+    for index, subindex in entries:
+        if subindex:
+            pdo[1].add_variable(index, subindex)
+        else:
+            pdo[1].add_variable(index)
+    pdo[1].trans_type = 1
+    pdo[1].enabled = True
+    pdo.save()
+    if callback is not None:
+        pdo[1].add_callback(callback)
+
+
 class CanopenBackend(Backend):
     """EPOS2 drives and a CiA 401 I/O node on a CAN bus."""
 
@@ -105,38 +122,11 @@ class CanopenBackend(Backend):
             actual = node.sdo[0x6064].raw
             node.sdo[0x2062].raw = actual  # start from where the motor stands
             counts.append(actual)
-            node.rpdo.read()
-            node.rpdo[1].clear()
-            node.rpdo[1].add_variable(0x6040)
-            node.rpdo[1].add_variable(0x2062)
-            node.rpdo[1].trans_type = 1
-            node.rpdo[1].enabled = True
-            node.rpdo.save()
-            node.tpdo.read()
-            node.tpdo[1].clear()
-            node.tpdo[1].add_variable(0x6041)
-            node.tpdo[1].add_variable(0x6064)
-            node.tpdo[1].add_variable(0x20F4)
-            node.tpdo[1].trans_type = 1
-            node.tpdo[1].enabled = True
-            node.tpdo.save()
-            node.tpdo[1].add_callback(self._on_tpdo(axis))
+            _map_sync_pdo(node.rpdo, [(0x6040, 0), (0x2062, 0)])
+            _map_sync_pdo(node.tpdo, [(0x6041, 0), (0x6064, 0), (0x20F4, 0)], self._on_tpdo(axis))
         self.io.nmt.state = "PRE-OPERATIONAL"
-        self.io.rpdo.read()
-        self.io.rpdo[1].clear()
-        for ch in self.channels:
-            self.io.rpdo[1].add_variable(self.ao, self.sub[ch])
-        self.io.rpdo[1].trans_type = 1
-        self.io.rpdo[1].enabled = True
-        self.io.rpdo.save()
-        self.io.tpdo.read()
-        self.io.tpdo[1].clear()
-        for ch in self.channels:
-            self.io.tpdo[1].add_variable(self.ai, self.sub[ch])
-        self.io.tpdo[1].trans_type = 1
-        self.io.tpdo[1].enabled = True
-        self.io.tpdo.save()
-        self.io.tpdo[1].add_callback(self._on_io_tpdo)
+        _map_sync_pdo(self.io.rpdo, [(self.ao, self.sub[ch]) for ch in self.channels])
+        _map_sync_pdo(self.io.tpdo, [(self.ai, self.sub[ch]) for ch in self.channels], self._on_io_tpdo)
         self._counts = np.array(counts, dtype=np.int64)
         if self.simulated is not None:
             self.simulated.true_state  # noqa: B018 - build the twin's FK Jacobian before streaming

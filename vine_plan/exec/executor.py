@@ -131,7 +131,6 @@ class _Stop:
     plan: Plan
     tick: int
     segment: int
-    counts: np.ndarray
 
 
 class Executor:
@@ -435,7 +434,7 @@ class Executor:
         res.status, res.reason, res.axis = status, why, axis
         res.t_s, res.tick, res.segment = elapsed, tick, seg
         res.segment_kind = plan.segments[seg].kind if seg < len(plan.segments) else ""
-        self._stopped = _Stop(plan, min(k, len(plan.motor_counts) - 1), seg, fb.counts.copy())
+        self._stopped = _Stop(plan, min(k, len(plan.motor_counts) - 1), seg)
         self.log.write(
             {
                 "type": "event",

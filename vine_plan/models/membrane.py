@@ -73,11 +73,7 @@ def tool_region(robot: RobotSpec, state: TipState, offset_m: float, azimuth_rad:
     """Where a material point is: ``spool``, ``tail``, ``torus``, ``wall`` or ``reservoir``."""
     g = Geometry.of(robot)
     half = robot.torus_length_m / 2.0
-    lt = float(
-        np.linalg.norm(
-            np.asarray(state.tip_m) - robot.torus_radius_m * _unit(state.tip_m) - np.asarray(robot.tail_anchor_m)
-        )
-    )
+    lt = float(spans(robot, state.tip_m)[0])
     if offset_m < -(lt + half):
         return "spool"
     if offset_m < -half:
@@ -86,11 +82,6 @@ def tool_region(robot: RobotSpec, state: TipState, offset_m: float, azimuth_rad:
         return "torus"
     lw = float(wall_span_xyz(g, *map(float, state.tip_m), azimuth_rad))
     return "wall" if offset_m <= half + lw else "reservoir"
-
-
-def _unit(v) -> np.ndarray:
-    a = np.asarray(v, dtype=float)
-    return a / np.linalg.norm(a)
 
 
 def tool_violations(robot: RobotSpec, state: TipState) -> list[str]:

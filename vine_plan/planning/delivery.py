@@ -32,6 +32,7 @@ from vine_plan.models.kinematics import TipState, ik_travel, validate_tip
 from vine_plan.models.membrane import state_violations
 from vine_plan.plan import Plan
 from vine_plan.planning.tasks import PlanBuilder
+from vine_plan.planning.timing import motion_limits, ruckig_trajectory
 from vine_plan.robot import RobotSpec
 from vine_plan.units import GRAM, MM
 
@@ -197,23 +198,11 @@ def release_zeta(robot: RobotSpec, payload: Payload) -> float:
 
 def move_duration(robot: RobotSpec, a: TipState, b: TipState) -> float:
     """Duration of the synchronized, jerk-limited move between two states [s] (ruckig, no sampling)."""
-    from ruckig import DurationDiscretization, InputParameter, Ruckig, Synchronization, Trajectory
-
     d = ik_travel(robot, a, b.tip_m, b.zeta_m)
     if np.max(np.abs(d)) < 1e-12:
         return 0.0
-    otg = Ruckig(5, 0.01)
-    inp = InputParameter(5)
-    inp.current_position = [0.0] * 5
-    inp.target_position = [float(v) for v in d]
-    inp.max_velocity = list(robot.velocity_m_s)
-    inp.max_acceleration = list(robot.acceleration_m_s2)
-    inp.max_jerk = list(robot.jerk_m_s3)
-    inp.synchronization = Synchronization.Phase
-    inp.duration_discretization = DurationDiscretization.Discrete
-    traj = Trajectory(5)
-    otg.calculate(inp, traj)
-    return float(traj.duration)
+    vmax, amax, jmax = motion_limits(robot)
+    return float(ruckig_trajectory(5, d, vmax, amax, jmax).duration)
 
 
 def cost_tensor(robot: RobotSpec, prob: DeliveryProblem) -> tuple[np.ndarray, np.ndarray]:

@@ -13,7 +13,6 @@ The problem is built once per contact count with parameters (cvxpy DPP), then re
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from functools import lru_cache
@@ -130,9 +129,3 @@ def check_contact_forces(
     ok = prob.status in ("optimal", "optimal_inaccurate")
     margin = float(lam.value) if ok and lam.value is not None else 0.0
     return ForceCheck(ok, margin if ok else 0.0, prob.status, (time.perf_counter() - t0) * 1e3, tuple(dirs))
-
-
-def unit(v) -> np.ndarray:
-    """A unit vector."""
-    a = np.asarray(v, float)
-    return a / math.sqrt(float(a @ a))

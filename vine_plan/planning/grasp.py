@@ -259,7 +259,8 @@ def build_grasp_sequence(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, 
     """Approach, transport, advance, inflate, carry, release, retract, stow."""
     c = np.asarray(obj.position_m, float)
     n = c / np.linalg.norm(c)
-    r = GraspParams(robot, sol.finger_set, obj, start).radius_m
+    prm = GraspParams(robot, sol.finger_set, obj, start)
+    r = prm.radius_m
     grasp_tip = sol.tip_m
     front = float(np.dot(c, n)) - obj.half_width_m(n) - APPROACH_CLEARANCE_M  # tip front stays short of the object
     depth = min(float(np.dot(grasp_tip, n)), front) - 0.02
@@ -289,7 +290,7 @@ def build_grasp_sequence(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, 
         {channel: sol.finger_pressure_pa},
         f"inflate {sol.finger_set} to {sol.finger_pressure_pa / KPA:.1f} kPa",
     )
-    carry_a, carry_b = GraspParams(robot, sol.finger_set, obj, start).carry
+    carry_a, carry_b = prm.carry
     carry_tip = carry_a + carry_b * sol.seating_m
     note = (
         "carry to the place target by body extension and steering, fingers held at the tip"

@@ -48,11 +48,13 @@ class Motion:
     """``phase`` (ruckig held the line), ``path`` (re-timed along the line) or ``none`` (no motion)."""
 
 
-def _limits(robot: RobotSpec):
+def motion_limits(robot: RobotSpec):
+    """Per-axis velocity, acceleration and jerk limits as arrays [m/s, m/s^2, m/s^3]."""
     return (np.array(robot.velocity_m_s), np.array(robot.acceleration_m_s2), np.array(robot.jerk_m_s3))
 
 
-def _ruckig(dofs: int, delta, vmax, amax, jmax, min_duration: float = 0.0):
+def ruckig_trajectory(dofs: int, delta, vmax, amax, jmax, min_duration: float = 0.0):
+    """A rest-to-rest, phase-synchronized ruckig trajectory by ``delta`` on the 10 ms grid."""
     from ruckig import DurationDiscretization, InputParameter, Result, Ruckig, Synchronization, Trajectory
 
     otg = Ruckig(dofs, MOTOR_DT)
@@ -89,13 +91,13 @@ def _sample(traj, duration: float):
 def time_motion(robot: RobotSpec, delta_m, min_duration_s: float = 0.0) -> Motion:
     """Time a rest-to-rest move of the five axes by ``delta_m`` (5,) [m]."""
     delta = np.asarray(delta_m, dtype=float)
-    vmax, amax, jmax = _limits(robot)
+    vmax, amax, jmax = motion_limits(robot)
     if np.max(np.abs(delta)) < 1e-12:
         n = math.ceil(min_duration_s / MOTOR_DT - 1e-9)
         t = np.arange(n + 1) * MOTOR_DT
         z = np.zeros((n + 1, 5))
         return Motion(n * MOTOR_DT, t, z, z.copy(), z.copy(), "none")
-    traj = _ruckig(5, delta, vmax, amax, jmax, min_duration_s)
+    traj = ruckig_trajectory(5, delta, vmax, amax, jmax, min_duration_s)
     duration = round(round(traj.duration / MOTOR_DT) * MOTOR_DT, 9)
     t, pos, vel, acc = _sample(traj, duration)
     pos[-1], vel[-1], acc[-1] = delta, 0.0, 0.0  # exactly at rest on the target
@@ -106,7 +108,7 @@ def time_motion(robot: RobotSpec, delta_m, min_duration_s: float = 0.0) -> Motio
     # ruckig fell back to time synchronization: re-time along the line as one DoF s ∈ [0, 1]
     scale = np.abs(delta)
     moving = scale > 0
-    traj1 = _ruckig(
+    traj1 = ruckig_trajectory(
         1,
         [1.0],
         [np.min(vmax[moving] / scale[moving])],
