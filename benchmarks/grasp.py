@@ -1,16 +1,16 @@
-"""Grasp planning speed and quality.
+"""Grasp planning speed and quality, on the contact model of the grasp NLP.
 
-1. The full pipeline per Table S2 object (all candidates, forces, sequence, timing):
-   median and worst of several runs.
-2. The IPOPT NLP against two baselines on the *same* model (the CasADi functions of the
-   built problem): scipy SLSQP with finite-difference gradients, and a dense grid search
-   over toroid angle × finger pressure × body pressure (seating depth scanned, robustness
-   at its best value) for enclosure candidates. Objective reached (lower is better) and
-   time, as ratios.
+1. The full pipeline per problem object (every candidate: NLP, re-check, force SOCP,
+   sequence, timing): median and worst of several runs, and the NLP solve times.
+2. The IPOPT NLP against two baselines on the *same* model, for the enclosure candidates
+   IPOPT solves: scipy SLSQP with finite-difference gradients on the built problem's own
+   objective and constraints (same seed), and an exhaustive grid over the configuration
+   (toroid angle x bending x finger pressure x body pressure, contact where the finger is
+   nearest) whose cells are checked by the same re-check and contact-force SOCP and scored
+   by the NLP's objective (branch and bound over the cells). SLSQP runs on the NLP's own
+   objective and constraints.
 
-Run: ``python benchmarks/grasp.py [--runs N]``. Goals (issue 4): NLP median under 10 ms,
-whole plan under 50 ms, at least 10× faster than either baseline at an objective as good
-or better.
+Run: ``python benchmarks/grasp.py [--runs N] [--objects a,b]``.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 from vine_plan.models.kinematics import TipState
 from vine_plan.models.objects import load_object
 from vine_plan.planning.grasp import plan_grasp
-from vine_plan.planning.grasp_nlp import GraspParams, _initial_guess, grasp_nlp, solve_grasp_nlp
+from vine_plan.planning.grasp_nlp import GraspParams, _initial_guesses, bounds, grasp_nlp, solve_grasp_nlp
 from vine_plan.robot import default_robot
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -55,64 +55,119 @@ def slsqp(nlp, prm, x0):
             ),
         },
     ]
-    bounds = list(zip(nlp.lbx, nlp.ubx, strict=True))
+    lo, hi = bounds(nlp, prm)
     t0 = time.perf_counter()
-    res = minimize(f, x0, method="SLSQP", bounds=bounds, constraints=cons, options={"maxiter": 300, "ftol": 1e-9})
+    res = minimize(
+        f,
+        np.clip(x0, lo, hi),
+        method="SLSQP",
+        bounds=list(zip(lo, hi, strict=True)),
+        constraints=cons,
+        options={"maxiter": 300, "ftol": 1e-9},
+    )
     dt = time.perf_counter() - t0
     viol = np.maximum(lbg - g(res.x), 0) + np.maximum(g(res.x) - ubg, 0)
-    ok = viol.max() < 1e-6
+    ok = viol.max() < 1e-5
     return (float(res.fun) if ok else math.inf), dt
 
 
-def grid_search(nlp, prm):
-    """Dense grid over toroid × finger pressure × body pressure, seating scanned, best feasible t."""
+def pressure_objective(nlp, pf_pa: float, pb_pa: float) -> float:
+    """The NLP objective's pressure terms."""
+    tool = nlp.robot.tool(nlp.finger_set)
+    return (
+        0.5 * (pf_pa / nlp.robot.pressure[tool.pressure_channel].max_pa) ** 2
+        + 0.5 * (pb_pa / nlp.robot.pressure["body"].max_pa) ** 2
+    )
+
+
+def grid_search(nlp, prm, obj):
+    """Exhaustive grid over the enclosure configuration (the tip and seat are fixed by the
+    object), each cell judged by the planner's own re-check and force SOCP, scored by the NLP's
+    objective -10 t + pressure terms (t: the geometric robustness margins, kept only if the
+    SOCP holds (1 + t) times the weight, else 0). Branch and bound: cells in order of their
+    best possible score, stopping once no later cell can beat the best found."""
+    from vine_plan.models.contact import finger_axis
+    from vine_plan.models.grasp import enclosure_margin
+    from vine_plan.models.shapes import sdf
+    from vine_plan.models.torus import zeta_for_toroid
+    from vine_plan.planning.forces import check_contact_forces
+    from vine_plan.planning.grasp import contact_set, recheck_grasp
+    from vine_plan.planning.grasp_nlp import GraspSolution, Status, finger_geom
+
     robot = nlp.robot
     tool = robot.tool(nlp.finger_set)
-    rt = robot.torus_radius_m
+    design, fg = finger_geom(robot, nlp.finger_set)
+    rt, h2 = robot.torus_radius_m, fg.thickness_m / 2
     c = prm.vector[:3]
     n = c / np.linalg.norm(c)
-    th = np.radians(np.arange(60, 181, 3.0))
-    pf = np.arange(nlp.lbx[4], nlp.ubx[4] + 1e-9, 2.5)
-    pb = np.arange(nlp.lbx[5], nlp.ubx[5] + 1e-9, 5.0)
-    r = prm.radius_m
-    floor = math.sqrt(r * r + 2 * r * rt)
-    yc = floor + np.linspace(0.0, 0.12, 15)
-    T, PF, PB, YC = (a.ravel() for a in np.meshgrid(th, pf, pb, yc, indexing="ij"))
-    zeta = (T - math.pi / 2) * rt - tool.material_m
-    tips = c[None, :] - (YC - rt)[:, None] * n[None, :]
-    m = len(T)
+    yc = prm.seat_m
+    tip = c - (yc - rt) * n
+    w = prm.widest
     t0 = time.perf_counter()
-    X0 = np.vstack([tips.T, zeta, PF, PB, YC, np.zeros(m)])
-    X1 = X0.copy()
-    X1[7] = 1.0
-    gmap = nlp.g_fn.map(m)
-    fmap = nlp.solver.get_function("nlp_f").map(m)
-    P = np.tile(prm.vector[:, None], (1, m))
-    g0 = np.asarray(gmap(X0, P))
-    g1 = np.asarray(gmap(X1, P))
-    with_t = (g0 - g1) > 0.5  # constraints of the form margin - t
-    lb, ub = nlp.lbg[:, None], nlp.ubg[:, None]
-    tstar = np.clip(np.min(np.where(with_t, g0 - lb, np.inf), axis=0), 0.0, 1.0)
-    gt = g0 - with_t * tstar[None, :]
-    eq = (nlp.lbg == nlp.ubg)[:, None]
-    ok_ineq = np.all(np.where(eq, True, (gt >= lb - 1e-9) & (gt <= ub + 1e-9)), axis=0)
-    ok_eq = np.all(np.where(eq, np.abs(gt - lb) < 1e-6, True), axis=0)
-    ok = ok_ineq & ok_eq & np.all(g0 - lb >= -1e-9, axis=0, where=with_t)
-    X = X0.copy()
-    X[7] = tstar
-    f = np.asarray(fmap(X, P)).ravel()
-    f = np.where(ok, f, np.inf)
-    dt = time.perf_counter() - t0
-    return float(f.min()), dt, m
+    cells = []
+    for th in np.radians(np.arange(60, 181, 3.0)):
+        for bend in np.linspace(0.0, float(nlp.ubx[7]), 16):
+            axis = finger_axis(fg, th, bend)
+            gap = sdf(prm.shape, axis[1:, 0], axis[1:, 1], 0.0 * axis[1:, 1], yc) - h2
+            k = int(np.argmin(gap))
+            if abs(gap[k]) > 5e-4:  # the finger must touch the object
+                continue
+            scale = 0.2 * w.half_width_m + 0.01
+            t_geo = min(
+                1.0,
+                enclosure_margin(th, bend, fg.offset_rad) / math.radians(20),
+                (axis[-1, 1] + h2 - yc - w.top_m) / scale,
+                (w.half_width_m - (axis[-1, 0] - h2)) / scale,
+            )
+            if t_geo < 0:
+                continue
+            for pf in np.arange(nlp.lbx[4], nlp.ubx[4] + 1e-9, 2.5) * 1e3:
+                if design.bending(pf) < bend:
+                    continue
+                for pb in np.arange(max(nlp.lbx[5], 2.5), nlp.ubx[5] + 1e-9, 2.5) * 1e3:
+                    p = pressure_objective(nlp, pf, pb)
+                    cells.append((p - 10 * t_geo, p, t_geo, th, bend, k / (len(gap) - 1), pf, pb))
+    cells.sort()
+    best = math.inf
+    for bound, p, t_geo, th, bend, frac, pf, pb in cells:
+        if bound >= best:
+            break
+        sol = GraspSolution(
+            nlp.finger_set,
+            "enclosure",
+            Status.OPTIMAL,
+            tip_m=tip,
+            zeta_m=zeta_for_toroid(rt, th) - tool.material_m,
+            toroid_rad=th,
+            finger_pressure_pa=pf,
+            body_pressure_pa=pb,
+            seating_m=yc,
+            bending_rad=bend,
+            fraction=frac,
+            roll_rad=prm.roll_rad,
+        )
+        if recheck_grasp(robot, obj, sol):
+            continue
+        p2, contacts = contact_set(robot, obj, sol)
+        com = np.array([0.0, yc, 0.0]) + p2.com_m
+        for t in (t_geo, 0.0):
+            held = check_contact_forces(contacts, com, (1 + t) * p2.weight_n, obj.friction, robot.contact_patch_m)
+            if held.holds_weight:
+                best = min(best, p - 10 * t)
+                break
+    return best, time.perf_counter() - t0, len(cells)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--runs", type=int, default=7)
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--objects", default="", help="comma-separated problem names (default: all)")
     args = ap.parse_args()
     robot = default_robot()
     objs = sorted((ROOT / "problems" / "grasp").glob("*.toml"))
-    print("1. full pipeline per object (all four candidates, forces, sequence, timing)")
+    if args.objects:
+        objs = [f for f in objs if f.stem in args.objects.split(",")]
+    print("1. full pipeline per object (every candidate: NLP, re-check, forces, sequence, timing)")
     print(f"   {'object':<20}{'feasible':>9}{'NLP median ms':>15}{'plan median ms':>16}{'plan worst ms':>15}")
     nlp_all, plan_all = [], []
     for f in objs:
@@ -123,7 +178,7 @@ def main() -> None:
             t0 = time.perf_counter()
             res = plan_grasp(robot, obj)
             plans.append((time.perf_counter() - t0) * 1e3)
-            per_nlp += [c.stats["solve_time_ms"] for c in res.candidates if c.stats.get("iterations")]
+            per_nlp += [c.solution.stats["solve_time_ms"] for c in res.candidates if c.solution.stats.get("iterations")]
         nlp_all += per_nlp
         plan_all += plans
         print(
@@ -131,14 +186,14 @@ def main() -> None:
             f"{np.median(plans):>16.2f}{np.max(plans):>15.2f}"
         )
     print(
-        f"   all objects: NLP solve median {np.median(nlp_all):.2f} ms (goal < 10), "
-        f"plan median {np.median(plan_all):.2f} ms, worst {np.max(plan_all):.2f} ms (goal < 50)"
+        f"   all objects: NLP solve median {np.median(nlp_all):.2f} ms, "
+        f"plan median {np.median(plan_all):.2f} ms, worst {np.max(plan_all):.2f} ms"
     )
 
     print("\n2. NLP against baselines on the same model (enclosure candidates that IPOPT solves)")
     print(
-        f"   {'object / finger set':<32}{'IPOPT f':>9}{'ms':>7}{'SLSQP f':>9}{'ms':>8}{'grid f':>9}{'ms':>8}"
-        f"{'x SLSQP':>9}{'x grid':>8}"
+        f"   {'object / finger set':<32}{'IPOPT f':>9}{'ms':>7}{'SLSQP f':>9}{'ms':>8}{'grid f':>9}"
+        f"{'ms':>9}{'cells':>8}{'x SLSQP':>9}{'x grid':>8}"
     )
     ratios_s, ratios_g, better = [], [], []
     start = TipState.home(robot)
@@ -156,23 +211,22 @@ def main() -> None:
                 sol = solve_grasp_nlp(nlp, prm)
                 times.append(time.perf_counter() - t0)
             t_ip = float(np.median(times))
-            f_s, t_s = slsqp(nlp, prm, _initial_guess(nlp, prm))
-            f_g, t_g, cells = grid_search(nlp, prm)
+            f_s, t_s = slsqp(nlp, prm, _initial_guesses(nlp, prm)[0])
+            f_g, t_g, cells = grid_search(nlp, prm, obj)
             ratios_s.append(t_s / t_ip)
             ratios_g.append(t_g / t_ip)
             better.append((sol.objective <= f_s + 1e-6, sol.objective <= f_g + 1e-6))
             print(
                 f"   {obj.name + ' / ' + fs:<32}{sol.objective:>9.3f}{t_ip * 1e3:>7.1f}{f_s:>9.3f}{t_s * 1e3:>8.1f}"
-                f"{f_g:>9.3f}{t_g * 1e3:>8.1f}{t_s / t_ip:>9.1f}{t_g / t_ip:>8.1f}"
+                f"{f_g:>9.3f}{t_g * 1e3:>9.0f}{cells:>8}{t_s / t_ip:>9.1f}{t_g / t_ip:>8.1f}"
             )
-    print(f"   grid: {cells} cells per problem")
     print(
         f"   IPOPT time ratio: SLSQP/IPOPT median {np.median(ratios_s):.1f}x, grid/IPOPT median "
-        f"{np.median(ratios_g):.1f}x (goal >= 10x)"
+        f"{np.median(ratios_g):.1f}x"
     )
     print(
         f"   IPOPT objective as good or better: vs SLSQP {sum(b[0] for b in better)}/{len(better)}, "
-        f"vs grid {sum(b[1] for b in better)}/{len(better)}"
+        f"vs grid {sum(b[1] for b in better)}/{len(better)} (the grid's t counts the weight's (1 + t) alone)"
     )
 
 

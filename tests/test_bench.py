@@ -33,7 +33,9 @@ def test_a_changed_expectation_fails_naming_the_problem(tmp_path, capsys):
     """Editing one problem's expected outcome (in a temporary copy) makes the runner fail with its name."""
     shutil.copytree("problems/grasp", tmp_path / "grasp")
     f = tmp_path / "grasp" / "strawberry.toml"
-    f.write_text(f.read_text().replace("expected = { feasible = true }", "expected = { feasible = false }"))
+    text = f.read_text()
+    assert "expected = { feasible = true" in text
+    f.write_text(text.replace("expected = { feasible = true", "expected = { feasible = false"))
     assert main(["bench", str(tmp_path / "grasp")]) == 1
     out = capsys.readouterr()
     assert "strawberry.toml" in out.err and "FAIL" in out.out

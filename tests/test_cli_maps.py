@@ -5,6 +5,7 @@ import json
 import pytest
 
 from vine_plan.cli import main
+from vine_plan.models.fingers import load_finger
 
 
 def test_maps_json_has_the_grid_and_the_finger(capsys):
@@ -12,13 +13,17 @@ def test_maps_json_has_the_grid_and_the_finger(capsys):
     code = main(["maps", "--json", "--pressure-step-kpa", "10", "--toroid-step-deg", "10"])
     assert code == 0
     d = json.loads(capsys.readouterr().out)
+    f = load_finger("pleated_120_np12")
     assert d["finger"] == {
         "name": "pleated_120_np12",
         "length_mm": 120.0,
+        "thickness_mm": pytest.approx(f.thickness_m * 1e3),
+        "base_standoff_mm": pytest.approx(f.standoff_m * 1e3),
         "pleats": 12,
         "estimate": True,
         "finger_set": "fingers_120",
     }
+    assert d["largest_diameter_mm"] >= max(v for v in d["best_diameter_mm"] if v is not None) - 1e-6
     assert d["pressure_kpa"] == [0, 10, 20, 30, 40, 50]
     assert len(d["toroid_deg"]) == 19
     assert len(d["max_diameter_mm"]) == 6 and all(len(r) == 19 for r in d["max_diameter_mm"])

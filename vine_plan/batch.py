@@ -71,7 +71,7 @@ def solve_problem(path: str, robot_file: str | None = None) -> dict:
             res = plan_grasp(robot, parse_object(data, str(path)))
             row["feasible"] = res.feasible
             if res.feasible:
-                c = res.chosen
+                c = res.chosen.solution
                 row["summary"] = (
                     f"{c.mode} {c.finger_set} {c.finger_pressure_pa / 1e3:.1f} kPa "
                     f"margin {res.force.margin_n:.2f} N, {res.plan.duration_s:.2f} s"

@@ -2,7 +2,7 @@
 
 Every problem file under ``problems/`` carries an ``expected`` section and a ``source``.
 :func:`evaluate_problem` solves it and compares: grasp objects (feasible, the reason of a
-failing mode, interdigitation at full inflation), delivery problems (feasible, optimal),
+failing mode, each candidate's feasibility as the planner decided it), delivery problems (feasible, optimal),
 tasks (feasible, or refused with a reason), kinematics trajectories (open- and
 closed-loop error on the twin, against ranges) and design sweeps (largest enclosable
 diameter and blocking force per finger design). Problems run on the batch engines (local
@@ -21,7 +21,6 @@ import numpy as np
 from vine_plan.batch import problem_kind
 from vine_plan.errors import VinePlanError
 from vine_plan.io import read_toml
-from vine_plan.models.kinematics import TipState
 
 KINDS = ("grasp", "delivery", "task", "kinematics", "design")
 
@@ -46,35 +45,25 @@ def _check(expected: dict, got: dict) -> tuple[bool, list[str]]:
 
 
 def _grasp(data, path, robot) -> tuple[dict, str]:
-    from vine_plan.models.fingers import finger_of
-    from vine_plan.models.grasp import min_closable_radius
     from vine_plan.models.objects import parse_object
     from vine_plan.planning.grasp import plan_grasp
-    from vine_plan.planning.grasp_nlp import GraspParams
 
     obj = parse_object(data, str(path))
     res = plan_grasp(robot, obj)
-    got = {"feasible": res.feasible}
+    got: dict = {"feasible": res.feasible}
     for c in res.candidates:
+        s = c.solution
+        key = f"{s.finger_set}/{s.mode}"  # the planner's own decision on each candidate, any roll
+        got[key] = got.get(key, False) or c.feasible
+        got[f"{key}_reason"] = (got.get(f"{key}_reason", "") + " " + c.reason).strip()
+        if c.force is not None:
+            got[f"{key}_margin_n"] = max(got.get(f"{key}_margin_n", 0.0), round(c.force.margin_n, 4))
         if not c.feasible:
-            got.setdefault(f"{c.mode}_reason", "")
-            got[f"{c.mode}_reason"] += c.reason + " "
-    if "interdigitates" in (obj.expected or {}):
-        inter = []
-        for t in robot.tools_of("finger_set"):
-            design = finger_of(robot, t.name)
-            r = GraspParams(robot, t.name, obj, TipState.home(robot)).radius_m
-            pocket = min(
-                min_closable_radius(
-                    design, robot.torus_radius_m, math.radians(a), t.anchor_offset_rad, design.max_pressure_pa
-                )
-                for a in (100, 115, 130)
-            )
-            inter.append(r < pocket)
-        got["interdigitates"] = any(inter)  # the set closing across the object's small section
-    metric = (
-        f"{res.chosen.mode} {res.chosen.finger_set}, margin {res.force.margin_n:.2f} N" if res.feasible else "no grasp"
-    )
+            got[f"{s.mode}_reason"] = got.get(f"{s.mode}_reason", "") + c.reason + " "
+    if res.feasible:
+        got["mode"], got["finger_set"] = res.chosen.solution.mode, res.chosen.solution.finger_set
+        got["margin_n"] = round(res.force.margin_n, 4)
+    metric = f"{got['mode']} {got['finger_set']}, margin {res.force.margin_n:.2f} N" if res.feasible else "no grasp"
     return got, metric
 
 
@@ -96,13 +85,15 @@ def _kinematics(data) -> tuple[dict, str]:
 
 
 def _design(data, robot) -> tuple[dict, str]:
+    from vine_plan.models.contact import FingerGeom
     from vine_plan.models.fingers import load_finger
     from vine_plan.planning.grasp_nlp import largest_enclosable_radius
 
     rows = []
     for name in data["designs"]:
         f = load_finger(name)
-        r, _p, _th = largest_enclosable_radius(f, robot.torus_radius_m, math.radians(25))
+        fg = FingerGeom.of(f, math.radians(25), robot.torus_radius_m)
+        r, _b, _th = largest_enclosable_radius(fg, float(f.bending(f.max_pressure_pa)))
         rows.append((name, 2 * r * 1e3, float(f.blocking_force(f.max_pressure_pa)), f.pleats, f.length_m))
     got = {"min_diameter_mm": round(min(r[1] for r in rows), 3), "max_diameter_mm": round(max(r[1] for r in rows), 3)}
     longest = [r for r in rows if r[4] == max(x[4] for x in rows)]

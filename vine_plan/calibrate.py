@@ -108,13 +108,23 @@ def read_samples(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
 
 
 def calibrate_finger(
-    path: str | Path, name: str, length_mm: float, pleats: int, knot_step_kpa: float = 5.0
+    path: str | Path,
+    name: str,
+    length_mm: float,
+    pleats: int,
+    knot_step_kpa: float = 5.0,
+    thickness_mm: float = 12.0,
+    standoff_mm: float = 0.0,
 ) -> FingerDesign:
     """Fit a finger design to measured samples; the design records its fit residuals."""
     if not math.isfinite(length_mm) or length_mm <= 0:
         raise InvalidInputError(f"length_mm = {length_mm!r}: must be a finite number > 0 [mm]")
     if pleats < 1:
         raise InvalidInputError(f"pleats = {pleats!r}: must be an integer >= 1")
+    if not math.isfinite(thickness_mm) or not 0 < thickness_mm <= length_mm:
+        raise InvalidInputError(f"thickness_mm = {thickness_mm!r}: must be > 0 and at most the length [mm]")
+    if not math.isfinite(standoff_mm) or not 0 <= standoff_mm <= length_mm:
+        raise InvalidInputError(f"standoff_mm = {standoff_mm!r}: must be >= 0 and at most the length [mm]")
     if not math.isfinite(knot_step_kpa) or knot_step_kpa <= 0:
         raise InvalidInputError(f"knot_step_kpa = {knot_step_kpa!r}: must be > 0 [kPa]")
     pa, aa, pf, ff = read_samples(path)
@@ -131,6 +141,8 @@ def calibrate_finger(
         bending_rad=tuple(float(v) * DEG for v in bend.values),
         force_pressure_pa=tuple(float(k) * KPA for k in knots),
         force_n=tuple(float(v) for v in force.values),
+        thickness_m=thickness_mm * MM,
+        standoff_m=standoff_mm * MM,
         estimate=False,
         source=f"calibrated from {Path(path).name} (monotone fit, cvxpy + Clarabel)",
         fit_residual={

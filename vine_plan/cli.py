@@ -196,8 +196,10 @@ def _finger_for(robot, name):
 
 def cmd_maps(args) -> int:
     """Finger and grasp maps: bending, centerlines, workspaces, max enclosable diameter."""
+    from vine_plan.models.contact import FingerGeom
     from vine_plan.models.fingers import load_finger
     from vine_plan.models.grasp import enclosure_workspace, max_enclosable_radius, reachable_workspace
+    from vine_plan.planning.grasp_nlp import largest_enclosable_radius
     from vine_plan.robot import builtin_finger_designs
     from vine_plan.units import DEG, KPA
 
@@ -207,17 +209,19 @@ def cmd_maps(args) -> int:
         if v <= 0:
             raise InvalidInputError(f"{name} = {v!r}: must be > 0")
     rt = robot.torus_radius_m
+    fg = FingerGeom.of(design, offset, rt)
     pmax = design.max_pressure_pa / KPA
     pressures = np.arange(0.0, pmax + 1e-9, args.pressure_step_kpa) * KPA
     toroids = np.arange(0.0, 180.0 + 1e-9, args.toroid_step_deg) * DEG
-    radius = max_enclosable_radius(design, rt, pressures[:, None], toroids[None, :], offset)
+    radius = max_enclosable_radius(design, fg, pressures[:, None], toroids[None, :])
+    largest = largest_enclosable_radius(fg, float(design.bending(design.max_pressure_pa)))[0]
     diameter_mm = 2 * radius / MM
     best = [None if np.all(np.isnan(row)) else round(float(np.nanmax(row)), 3) for row in diameter_mm]
     if args.output or args.json:
         coarse_p = np.arange(0.0, pmax + 1e-9, 10.0) * KPA
         coarse_t = np.arange(0.0, 180.0 + 1e-9, 5.0) * DEG
-        reach = reachable_workspace(design, rt, offset, coarse_p, coarse_t)
-        encl = enclosure_workspace(design, rt, offset, coarse_p, coarse_t)
+        reach = reachable_workspace(design, fg, coarse_p, coarse_t)
+        encl = enclosure_workspace(design, fg, coarse_p, coarse_t)
     if args.output:
         from vine_plan.viz import maps_figure, save_figure
 
@@ -232,6 +236,8 @@ def cmd_maps(args) -> int:
                 "finger": {
                     "name": design.name,
                     "length_mm": round(design.length_m / MM, 6),
+                    "thickness_mm": round(design.thickness_m / MM, 6),
+                    "base_standoff_mm": round(design.standoff_m / MM, 6),
                     "pleats": design.pleats,
                     "estimate": design.estimate,
                     "finger_set": set_name,
@@ -242,6 +248,7 @@ def cmd_maps(args) -> int:
                 "max_diameter_mm": [[None if np.isnan(v) else round(float(v), 3) for v in row] for row in diameter_mm],
                 "bending_deg": np.round(design.bending(pressures) / DEG, 6).tolist(),
                 "best_diameter_mm": best,
+                "largest_diameter_mm": round(2 * largest / MM, 3),
                 "reachable_area_mm2": round(reach.area / MM**2, 1),
                 "enclosure_area_mm2": round(encl.area / MM**2, 1),
                 "figure": args.output,
@@ -270,7 +277,9 @@ def cmd_calibrate_finger(args) -> int:
     from vine_plan.io import atomic_write_text
 
     name = args.name or Path(args.output).stem
-    design = calibrate_finger(args.samples, name, args.length_mm, args.pleats, args.knot_step_kpa)
+    design = calibrate_finger(
+        args.samples, name, args.length_mm, args.pleats, args.knot_step_kpa, args.thickness_mm, args.standoff_mm
+    )
     atomic_write_text(args.output, design.to_toml())
     res = design.fit_residual
     if args.json:
@@ -871,6 +880,8 @@ def build_parser() -> argparse.ArgumentParser:
     cf.add_argument("--name", help="design name (default: the output file's stem)")
     cf.add_argument("--length-mm", type=_finite, default=120.0, help="finger length (default 120)")
     cf.add_argument("--pleats", type=int, default=12, help="pleat count (default 12)")
+    cf.add_argument("--thickness-mm", type=_finite, default=12.0, help="inflated finger diameter (default 12)")
+    cf.add_argument("--standoff-mm", type=_finite, default=0.0, help="straight base standoff (default 0)")
     cf.add_argument("--knot-step-kpa", type=_finite, default=5.0, help="fit knot spacing (default 5)")
     _add_json_opt(cf)
     cf.set_defaults(func=cmd_calibrate_finger)

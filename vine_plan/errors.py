@@ -42,11 +42,19 @@ def field_error(where: str, field: str, value: object, allowed: str) -> InvalidI
 
 
 def number_field(
-    d: dict, key: str, where: str, unit: str, *, lo: float | None = None, lo_open: bool = False, default: object = ...
+    d: dict,
+    key: str,
+    where: str,
+    unit: str,
+    *,
+    lo: float | None = None,
+    lo_open: bool = False,
+    hi: float | None = None,
+    default: object = ...,
 ) -> float:
     """A finite number from a parsed file table, else a one-line error naming the field.
 
-    ``lo`` bounds it from below (excluded when ``lo_open``); a missing key takes ``default``
+    ``lo`` bounds it from below (excluded when ``lo_open``), ``hi`` from above; a missing key takes ``default``
     or is an error when no default is given.
     """
     import math
@@ -60,4 +68,6 @@ def number_field(
         raise field_error(where, key, v, f"must be a finite number [{unit}]")
     if lo is not None and (v <= lo if lo_open else v < lo):
         raise field_error(where, key, v, f"must be {'>' if lo_open else '>='} {lo:g} [{unit}]")
+    if hi is not None and v > hi:
+        raise field_error(where, key, v, f"must be <= {hi:g} [{unit}]")
     return float(v)

@@ -154,6 +154,16 @@ class RobotSpec:
     """Finger–body coupling data (stiffness, pull-out): ``builtin`` or a file path."""
     gravity_dir: tuple[float, float, float] = (0.0, -1.0, 0.0)
     """Unit direction of gravity in the base frame (default: body growing horizontally)."""
+    rolls_rad: tuple[float, ...] = (0.0,)
+    """Rolls of the base about its axis a grasp may be approached at [rad] (the mounting can be
+    turned; gravity in the base frame turns the other way). 0 = as mounted."""
+
+    def gravity_at_roll(self, roll_rad: float) -> tuple[float, float, float]:
+        """Gravity in the base frame with the base rolled by ``roll_rad`` about its z axis."""
+        c, s = math.cos(roll_rad), math.sin(roll_rad)
+        gx, gy, gz = self.gravity_dir
+        return (c * gx + s * gy, -s * gx + c * gy, gz)
+
     canopen: CanopenSpec = field(default_factory=CanopenSpec)
     """CAN bus layout of the drives and the I/O node."""
     sources: dict[str, str] = field(default_factory=dict, compare=False)
@@ -252,6 +262,7 @@ class RobotSpec:
             "contact_patch_mm": mm(self.contact_patch_m),
             "coupling_file": self.coupling_file,
             "gravity_dir": list(self.gravity_dir),
+            "roll_deg": [round(r / DEG, 9) for r in self.rolls_rad],
             "canopen": {
                 "axis_node_ids": list(self.canopen.axis_node_ids),
                 "io_node_id": self.canopen.io_node_id,
@@ -474,6 +485,16 @@ def parse_robot(data: dict, where: str = "<robot>", base_dir: Path | None = None
         if gn == 0:
             raise field_error(where, "mounting.gravity", list(gdir), "must be a non-zero direction")
         gdir = tuple(v / gn for v in gdir)
+    rolls = (0.0,)
+    if "roll_deg" in mount.data:
+        raw = mount._raw("roll_deg")
+        if not isinstance(raw, list) or not raw or len(raw) > 8:
+            raise field_error(where, "mounting.roll_deg", raw, "must be a list of 1-8 rolls [deg] in [-180, 180]")
+        rolls = tuple(
+            mount._check_number(f"mounting.roll_deg[{i}]", x, "deg", -180, False, 180) * DEG for i, x in enumerate(raw)
+        )
+        if len(set(rolls)) < len(rolls):
+            raise field_error(where, "mounting.roll_deg", raw, "must list distinct rolls")
     mount.finish()
 
     m = top.sub("membrane")
@@ -605,6 +626,7 @@ def parse_robot(data: dict, where: str = "<robot>", base_dir: Path | None = None
         contact_patch_m=patch,
         coupling_file=coupling,
         gravity_dir=gdir,
+        rolls_rad=rolls,
         canopen=cspec,
         sources=dict(top.sources),
         source_file=where,

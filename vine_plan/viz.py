@@ -131,7 +131,9 @@ def maps_figure(
     return fig
 
 
-def _draw_robot(ax, robot, state, finger_set=None, finger_pressure_pa=0.0, axes=(2, 0), color="tab:blue"):
+def _draw_robot(
+    ax, robot, state, finger_set=None, finger_pressure_pa=0.0, axes=(2, 0), color="tab:blue", bending_rad=None
+):
     """Side view of the body (walls, tail, torus) and a finger set, projected on two base axes."""
     from vine_plan.models.kinematics import membrane_point
     from vine_plan.models.torus import finger_set_pose
@@ -146,7 +148,7 @@ def _draw_robot(ax, robot, state, finger_set=None, finger_pressure_pa=0.0, axes=
     ax.plot(tail[:, i] / MM, tail[:, j] / MM, color=color, lw=1, ls="--")
     if finger_set is not None:
         try:
-            pose = finger_set_pose(robot, state, finger_set, finger_pressure_pa)
+            pose = finger_set_pose(robot, state, finger_set, finger_pressure_pa, bending_rad=bending_rad)
         except InvalidInputError:
             return
         for line in pose.centerlines_m:
@@ -175,14 +177,14 @@ def grasp_figure(robot, result):
     plt = _pyplot()
     fig = plt.figure(figsize=(14, 8))
     gs = fig.add_gridspec(2, 2, width_ratios=[1.1, 1])
-    plan, ch, obj = result.plan, result.chosen, result.obj
+    plan, ch, obj = result.plan, result.chosen.solution, result.obj
     state = TipState(ch.tip_m, ch.zeta_m)
     tool = robot.tool(ch.finger_set)
     for k, (axes, name) in enumerate((((2, 0), "top view (z-x)"), ((2, 1), "side view (z-y)"))):
         ax = fig.add_subplot(gs[k, 0])
         start = TipState(np.array(plan.start["tip_mm"]) * MM, plan.start["zeta_mm"] * MM)
         _draw_robot(ax, robot, start, axes=axes, color="0.7")
-        _draw_robot(ax, robot, state, ch.finger_set, ch.finger_pressure_pa, axes)
+        _draw_robot(ax, robot, state, ch.finger_set, ch.finger_pressure_pa, axes, bending_rad=ch.bending_rad)
         _draw_object(ax, obj, obj.position_m, axes)
         if obj.place_m is not None:
             _draw_object(ax, obj, obj.place_m, axes)

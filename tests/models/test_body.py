@@ -141,11 +141,17 @@ def test_coupling_data_is_replaceable(tmp_path):
     f.write_text(
         "[stiffness]\nbody_pressure_kpa=[5,40]\nstiffness_n_mm=[0.02,0.08]\n"
         "[pullout]\nbody_pressure_kpa=[5,40]\nenclosure_n=[2,5]\nfingertip_n=[1,2]\n"
+        "[pivot]\nreference_length_mm=120\nmax_pivot_deg=15\nfinger_rigidity_ratio=10\n"
+        "[torus]\ncontact_area_mm2=500\n"
     )
     c = load_coupling(str(f))
+    assert c.max_pivot_rad == pytest.approx(math.radians(15)) and c.torus_contact_area_m2 == pytest.approx(5e-4)
     assert c.stiffness(5e3) == pytest.approx(20.0) and not c.estimate
     f.write_text(f.read_text().replace("[2,5]", "[5,2]"))
     with pytest.raises(InvalidInputError, match="non-decreasing"):
+        load_coupling.__wrapped__(str(f))
+    f.write_text(f.read_text().replace("[5,2]", "[2,5]").replace("max_pivot_deg=15", "max_pivot_deg=-3"))
+    with pytest.raises(InvalidInputError, match=r"pivot.max_pivot_deg = -3"):
         load_coupling.__wrapped__(str(f))
 
 

@@ -112,6 +112,8 @@ def _finger_dict():
         "name": "x",
         "length_mm": 100,
         "pleats": 12,
+        "thickness_mm": 10,
+        "base_standoff_mm": 5,
         "bending": {"pressure_kpa": [0, 25, 50], "angle_deg": [0, 30, 60]},
         "blocking_force": {"pressure_kpa": [0, 50], "force_n": [0, 1.5]},
     }
@@ -125,6 +127,9 @@ def _finger_dict():
         (("bending", "angle_deg"), [0, float("nan"), 30], "finite numbers"),
         (("length_mm",), -3, "must be a finite number > 0"),
         (("blocking_force", "force_n"), [0, 1, 2], "as many entries"),
+        (("thickness_mm",), 0, "thickness_mm = 0: must be a finite number > 0"),
+        (("base_standoff_mm",), -1, "base_standoff_mm = -1: must be a finite number >= 0"),
+        (("thickness_mm",), "9", "thickness_mm = '9'"),
     ],
 )
 def test_bad_finger_files_are_one_line_errors(path, value, needle):

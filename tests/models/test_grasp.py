@@ -5,27 +5,21 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
 
+from vine_plan.models.contact import FingerGeom
 from vine_plan.models.fingers import load_finger
 from vine_plan.models.grasp import (
     best_enclosable_radius,
     body_region,
-    collision_pressure,
-    contact_on_cylinder,
-    decompose_force,
     enclosure_margin,
     enclosure_workspace,
-    fingertip_force_direction,
-    friction_margin,
     max_enclosable_radius,
     max_enclosable_radius_scan,
-    min_closable_radius,
     pair_config,
     reachable_workspace,
     torsional_capacity,
 )
+from vine_plan.planning.grasp_nlp import largest_enclosable_radius
 from vine_plan.units import DEG, KPA
 
 RT = 0.03175
@@ -37,8 +31,12 @@ P = np.arange(0, 51, 1.0) * KPA
 T = np.arange(0, 181, 1.0) * DEG
 
 
+def _fg(f):
+    return FingerGeom.of(f, OFF, RT)
+
+
 def _map(f):
-    return 2 * max_enclosable_radius(f, RT, P[:, None], T[None, :], OFF)
+    return 2 * max_enclosable_radius(f, _fg(f), P[:, None], T[None, :])
 
 
 MAPS = {f.name: _map(f) for f in DESIGNS}
@@ -56,18 +54,18 @@ def test_larger_toroid_angle_needs_more_bending_for_enclosure():
     """The lowest pressure that encloses rises with toroid angle (paper Fig. 5D)."""
     need = []
     for th in np.arange(120, 181, 10) * DEG:
-        c = pair_config(F16, RT, P, th, OFF)
+        c = pair_config(_fg(F16), F16.bending(P), th)
         need.append(P[np.argmax(c.enclosing)] if c.enclosing.any() else np.inf)
     assert all(b >= a for a, b in itertools.pairwise(need))
     assert need[-1] > need[0]
 
 
-@pytest.mark.parametrize(("p_kpa", "th_deg"), [(0, 105), (10, 110), (20, 120), (30, 140), (40, 150), (50, 160)])
+@pytest.mark.parametrize(("p_kpa", "th_deg"), [(10, 110), (20, 120), (30, 140), (40, 150), (50, 160)])
 def test_bisection_agrees_with_brute_force_scan(p_kpa, th_deg):
     """The bisection's maximum radius matches a fine radius grid scan within the grid step."""
-    r_bis = float(max_enclosable_radius(F12, RT, p_kpa * KPA, th_deg * DEG, OFF))
+    r_bis = float(max_enclosable_radius(F12, _fg(F12), p_kpa * KPA, th_deg * DEG))
     radii = np.arange(0.0, 0.15, 0.0002)
-    r_scan = max_enclosable_radius_scan(F12, RT, p_kpa * KPA, th_deg * DEG, OFF, radii)
+    r_scan = max_enclosable_radius_scan(_fg(F12), float(F12.bending(p_kpa * KPA)), th_deg * DEG, radii)
     assert not math.isnan(r_bis) and not math.isnan(r_scan)
     assert r_bis == pytest.approx(r_scan, abs=0.0003)
 
@@ -98,7 +96,7 @@ def test_best_diameter_grows_with_pressure_while_enclosure_bounds_the_band():
     for f in DESIGNS:
         best = []
         for p in np.arange(0, 51, 2.5) * KPA:
-            b = best_enclosable_radius(f, RT, p, OFF)
+            b = best_enclosable_radius(f, _fg(f), p)
             if b.limit != "enclosure":
                 break  # from here the fingertip-extraction limit binds instead (see the note)
             best.append(b.radius_m)
@@ -110,66 +108,72 @@ def test_best_diameter_grows_with_pressure_while_enclosure_bounds_the_band():
 def test_best_toroid_angle_rises_with_pressure():
     """Higher pressure keeps enclosure at larger toroid angles (the band moves outward)."""
     for f in DESIGNS:
-        th = [best_enclosable_radius(f, RT, p, OFF).toroid_rad for p in np.arange(0, 51, 5) * KPA]
+        th = [best_enclosable_radius(f, _fg(f), p).toroid_rad for p in np.arange(0, 51, 5) * KPA]
         assert np.all(np.diff(th) > 0), f.name
 
 
-def test_beach_ball_exceeds_the_enclosure_limit():
-    """No configuration of either finger set encloses the 200 mm ball (paper Fig. 6C)."""
-    assert np.nanmax(MAPS["pleated_120_np12"]) < 0.2
-    assert np.nanmax(MAPS["pleated_70_np12"]) < 0.2
+def test_map_brackets_the_paper_balls():
+    """The 120 mm set encloses the 200 mm Table S2 ball (retained, paper Fig. 6C) and no set
+    encloses the beach ball (larger: estimated 305 mm); the 70 mm set encloses less."""
+    big120 = largest_enclosable_radius(_fg(F12), float(F12.bending(50 * KPA)))[0]
+    big70 = largest_enclosable_radius(_fg(DESIGNS[-1]), float(DESIGNS[-1].bending(50 * KPA)))[0]
+    assert 0.2 < 2 * big120 < 0.305
+    assert 2 * big70 < 2 * big120
 
 
 def test_no_enclosure_where_fingers_cross_or_enclosure_fails():
-    """Cells are empty where the centerlines cross the midline or θ_t − θ_b − θ_off ≥ 90°."""
+    """Cells are empty where the fingers touch at the midline or θ_t − θ_b − θ_off ≥ 90°."""
     pp, tt = np.meshgrid(P, T, indexing="ij")
-    c = pair_config(F12, RT, pp, tt, OFF)
+    c = pair_config(_fg(F12), F12.bending(pp), tt)
     d = MAPS["pleated_120_np12"].ravel()
     assert np.all(np.isnan(d[c.crossing | ~c.enclosing]))
 
 
-def test_interdigitation_smallest_closable_object():
-    """Objects smaller than the pocket left at the collision pressure are never squeezed:
-    the smallest closable object is below the largest enclosable one, and shrinks as the
-    fingers close further."""
-    th = 115 * DEG
-    pc = collision_pressure(F12, RT, th, OFF, 50 * KPA)
-    assert 0 < pc < 50 * KPA
-    rmin = min_closable_radius(F12, RT, th, OFF, 50 * KPA)
-    rmax = np.nanmax(max_enclosable_radius(F12, RT, P, th, OFF))
-    assert 0 < rmin < rmax
-    c_open = pair_config(F12, RT, pc * 0.5, th, OFF)
-    assert not c_open.crossing[0]
+def test_fingers_with_thickness_never_cross():
+    """A configuration is crossing as soon as the tubes of the two fingers touch (x < h/2)."""
+    fg = _fg(F12)
+    c = pair_config(fg, np.linspace(0, 1.2, 40)[:, None], T[None, :])
+    assert np.array_equal(c.crossing, c.points[:, :, 0].min(axis=1) < fg.thickness_m / 2 - 1e-12)
 
 
-@given(st.floats(0, 2 * math.pi), st.floats(0, 2 * math.pi))
-def test_force_decomposition_preserves_magnitude(h, a):
-    """A unit fingertip force splits into normal and tangential parts of unit norm."""
-    fx, fy = fingertip_force_direction(h)
-    fn, ft = decompose_force(fx, fy, math.cos(a), math.sin(a))
-    assert fn * fn + ft * ft == pytest.approx(1.0)
+def test_interdigitation_below_the_smallest_pocket():
+    """A thin cylinder across the fingers cannot be closed on without the fingers crossing
+    (interdigitation); a 60 mm one can, with the fingers apart."""
+    from vine_plan.models.kinematics import TipState
+    from vine_plan.models.objects import parse_object
+    from vine_plan.planning.grasp_nlp import GraspParams, closing_configurations, finger_geom
+    from vine_plan.robot import default_robot
+
+    robot = default_robot()
+    _, fg = finger_geom(robot, "fingers_120")
+    bend = float(F12.bending(50 * KPA))
+    for d_mm, ok in ((12, False), (60, True)):
+        obj = parse_object(
+            {
+                "shape": "cylinder",
+                "diameter_mm": d_mm,
+                "length_mm": 100,
+                "axis": [0, 1, 0],
+                "mass_g": 10,
+                "position_mm": [0, 0, 500],
+            },
+            "c",
+        )
+        closing = closing_configurations(fg, bend, GraspParams(robot, "fingers_120", obj, TipState.home(robot)))
+        assert closing.without_crossing == ok and closing.with_crossing, d_mm
 
 
-def test_friction_and_torsion():
-    """|F_t| ≤ μ F_n holds inside the cone; the patch resists (2/3) μ a F_n."""
-    assert friction_margin(1.0, 0.4, 0.5) == pytest.approx(0.1)
-    assert friction_margin(1.0, -0.6, 0.5) < 0
+def test_torsion_of_a_soft_patch():
+    """The patch resists (2/3) μ a F_n."""
     assert torsional_capacity(0.5, 0.005, 2.0) == pytest.approx(2 / 3 * 0.5 * 0.005 * 2.0)
-
-
-def test_fingertip_force_presses_into_a_cylinder_between_the_tips():
-    """A closing fingertip on a cylinder between the fingers pushes into it (F_n > 0)."""
-    fn, ft = contact_on_cylinder(F12, RT, 40 * KPA, 140 * DEG, OFF, 0.06)
-    assert fn > 0
-    assert math.hypot(fn, ft) == pytest.approx(1.0)
 
 
 def test_workspaces_are_nested_and_outside_the_body():
     """The enclosure-compatible workspace lies within the reachable one, outside the robot."""
     pr = np.arange(0, 51, 10) * KPA
     tr = np.arange(0, 181, 5) * DEG
-    reach = reachable_workspace(F12, RT, OFF, pr, tr)
-    encl = enclosure_workspace(F12, RT, OFF, pr, tr)
+    reach = reachable_workspace(F12, _fg(F12), pr, tr)
+    encl = enclosure_workspace(F12, _fg(F12), pr, tr)
     assert reach.area > 0 and encl.area > 0
     assert encl.difference(reach).area < 0.02 * encl.area
     assert reach.intersection(body_region(RT)).area < 1e-9

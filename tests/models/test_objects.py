@@ -82,7 +82,7 @@ def test_problem_files_load():
     from pathlib import Path
 
     files = sorted(Path("problems/grasp").glob("*.toml"))
-    assert len(files) == 11  # Table S2 (9), stacking, the small-cylinder boundary case
+    assert len(files) == 12  # Table S2 (9), stacking, the beach-ball and small-cylinder boundary cases
     for f in files:
         o = load_object(f)
         assert "paper" in o.source and o.mass_kg > 0 and math.isfinite(o.friction)

@@ -15,7 +15,6 @@ from vine_plan.models.torus import (
     cross_section_to_base,
     finger_base,
     finger_set_pose,
-    fingertip,
     toroid_angle,
     zeta_for_toroid,
 )
@@ -64,23 +63,36 @@ def test_mirrored_pair_is_symmetric_about_the_body_axis():
 
 
 def test_fingertip_casadi_matches_numeric_with_fd_derivatives():
-    """The fingertip in CasADi equals the numeric one, derivatives match finite differences."""
+    """The fingertip of the contact model in CasADi equals the numeric one, derivatives match
+    finite differences (the NLP differentiates exactly what the checks evaluate)."""
     import casadi as ca
 
-    f = load_finger("pleated_120_np12")
-    th, p = ca.SX.sym("th"), ca.SX.sym("p")
-    x, y, h = fingertip(f, RT, th, p, 25 * DEG)
-    e = ca.vertcat(x, y, h)
-    fn = ca.Function("t", [th, p], [e, ca.jacobian(e, ca.vertcat(th, p))])
-    for tv, pv in ((1.9, 10e3), (2.3, 33e3), (2.8, 47e3)):
-        val, jac = fn(tv, pv)
-        assert np.array(val).ravel() == pytest.approx(fingertip(f, RT, tv, pv, 25 * DEG), abs=1e-12)
+    from vine_plan.models.contact import FingerGeom, finger_point
+
+    fg = FingerGeom.of(load_finger("pleated_120_np12"), 25 * DEG, RT)
+    th, b = ca.SX.sym("th"), ca.SX.sym("b")
+    e = ca.vertcat(*finger_point(fg, th, b, 1.0))
+    fn = ca.Function("t", [th, b], [e, ca.jacobian(e, ca.vertcat(th, b))])
+    for tv, bv in ((1.9, 0.1), (2.3, 0.6), (2.8, 1.1), (2.0, 0.0)):
+        val, jac = fn(tv, bv)
+        assert np.array(val).ravel() == pytest.approx(finger_point(fg, tv, bv, 1.0), abs=1e-12)
         num = np.zeros((3, 2))
-        for k, (dt, dp) in enumerate(((1e-6, 0), (0, 1e-1))):
-            hi = np.array(fingertip(f, RT, tv + dt, pv + dp, 25 * DEG))
-            lo = np.array(fingertip(f, RT, tv - dt, pv - dp, 25 * DEG))
-            num[:, k] = (hi - lo) / (2 * (dt + dp))
+        for k, (dt, db) in enumerate(((1e-6, 0), (0, 1e-6))):
+            hi = np.array(finger_point(fg, tv + dt, bv + db, 1.0))
+            lo = np.array(finger_point(fg, tv - dt, bv - db, 1.0))
+            num[:, k] = (hi - lo) / (2 * (dt + db))
         assert np.array(jac) == pytest.approx(num, rel=1e-4, abs=1e-9)
+
+
+def test_finger_axis_sits_half_its_thickness_off_the_membrane():
+    """The finger's axis starts h/2 along the torus's outward normal from the membrane anchor,
+    so the thickened finger just touches the torus at its base."""
+    from vine_plan.models.contact import FingerGeom, finger_axis
+
+    fg = FingerGeom.of(load_finger("pleated_70_np12"), 25 * DEG, RT)
+    for th in np.radians([60, 90, 135, 180]):
+        base = finger_axis(fg, th, 0.3)[0]
+        assert math.hypot(base[0] - RT, base[1]) == pytest.approx(RT + fg.thickness_m / 2, abs=1e-12)
 
 
 def test_toroid_angle_must_be_on_the_torus():

@@ -1,5 +1,6 @@
 """The grasp planner against the paper's outcomes and its own claims (issue 4)."""
 
+import itertools
 import json
 from pathlib import Path
 
@@ -12,7 +13,7 @@ from vine_plan.models.kinematics import TipState, encoder_counts, travel_to_coun
 from vine_plan.models.membrane import state_violations
 from vine_plan.models.objects import load_object
 from vine_plan.plan import MOTOR_RATE_HZ, limit_violations, load_plan
-from vine_plan.planning.grasp import plan_grasp, recheck_grasp
+from vine_plan.planning.grasp import approach_rolls, plan_grasp, recheck_grasp
 from vine_plan.robot import AXES, default_robot, parse_robot
 
 R = default_robot()
@@ -21,54 +22,84 @@ RESULTS = {p.stem: plan_grasp(R, load_object(p)) for p in PROBLEMS}
 
 
 def _cand(res, finger_set, mode):
-    return next(c for c in res.candidates if c.finger_set == finger_set and c.mode == mode)
+    """The candidate of a finger set and mode: the feasible one if any roll gave one."""
+    cs = [c for c in res.candidates if c.solution.finger_set == finger_set and c.solution.mode == mode]
+    return next((c for c in cs if c.feasible), cs[0])
 
 
-def test_every_table_s2_object_gets_an_answer_with_reasons():
-    """Each object has four candidates, each with a status and a reason; the choice says why."""
+def test_every_object_gets_an_answer_with_reasons():
+    """Each object has a candidate per allowed (finger set, mode, roll), each with a reason; the choice says why."""
     for name, res in RESULTS.items():
-        assert len(res.candidates) == 4, name
+        assert len(res.candidates) == 2 * len(res.obj.modes) * len(approach_rolls(R, res.obj)), name
         assert all(c.reason for c in res.candidates), name
         assert res.why, name
 
 
-def test_beach_ball_cannot_be_enclosed():
-    """The 200 mm ball exceeds the enclosure limit of both finger sets (paper Fig. 6C)."""
+def test_table_s2_ball_is_enclosed_by_the_120_mm_fingers():
+    """The 200 mm Table S2 ball was retained by an enclosure grasp with the 120-mm fingers
+    (paper Results, Fig. 6C); the 70 mm set cannot enclose it."""
     res = RESULTS["ball"]
+    assert res.feasible and _cand(res, "fingers_120", "enclosure").feasible
+    assert "exceeds the largest enclosable" in _cand(res, "fingers_70", "enclosure").reason
+
+
+def test_beach_ball_exceeds_the_enclosure_limit():
+    """The beach ball cannot be enclosed by either set, and nothing else holds it (paper Fig. 6C)."""
+    res = RESULTS["beach_ball"]
+    assert not res.feasible
     for fs in ("fingers_120", "fingers_70"):
-        c = _cand(res, fs, "enclosure")
-        assert not c.feasible and "exceeds the largest enclosable" in c.reason
+        assert "exceeds the largest enclosable" in _cand(res, fs, "enclosure").reason
 
 
 def test_screwdriver_slips_by_rotation_in_a_fingertip_grasp():
-    """The screwdriver's offset mass defeats the fingertip contacts' torsion (paper Fig. 6B)."""
+    """The screwdriver's offset mass defeats the 120 mm fingertips' torsion (paper Fig. 6B)."""
     c = _cand(RESULTS["screwdriver"], "fingers_120", "fingertip")
     assert not c.feasible and "rotational slip" in c.reason
 
 
-@pytest.mark.parametrize("name", ["strawberry", "plastic_screw"])
-def test_strawberry_and_plastic_screw_are_held(name):
-    """Objects the paper retained get a feasible grasp and a plan."""
-    res = RESULTS[name]
-    assert res.feasible and res.force.holds_weight and res.force.margin_n > 0
+def test_small_cylinder_interdigitates_in_the_planner_itself():
+    """Closing around the small cylinder, the fingers of both sets cross before touching it."""
+    res = RESULTS["small_cylinder"]
+    assert not res.feasible
+    assert all("interdigitate" in c.reason for c in res.candidates)
+
+
+@pytest.mark.parametrize(
+    ("name", "finger_set", "mode"),
+    [
+        ("strawberry", "fingers_120", "fingertip"),
+        ("plastic_screw", "fingers_120", "fingertip"),
+        ("ball", "fingers_120", "enclosure"),
+        ("rectangular_object", "fingers_120", "enclosure"),
+        ("plastic_screw", "fingers_70", "enclosure"),
+        ("strawberry", "fingers_70", "enclosure"),
+    ],
+)
+def test_the_papers_stated_grasps_hold(name, finger_set, mode):
+    """Every grasp the paper states with its finger set and mode passes every check (Fig. 6B-C)."""
+    c = _cand(RESULTS[name], finger_set, mode)
+    assert c.feasible, c.reason
+    assert c.force.holds_weight and c.force.margin_n >= 0
 
 
 @pytest.mark.parametrize("name", [p.stem for p in PROBLEMS])
 def test_expected_outcomes_in_the_problem_files(name):
-    """Each problem's `expected` entry holds."""
-    obj = load_object(f"problems/grasp/{name}.toml")
-    res = RESULTS[name]
-    exp = obj.expected or {}
-    if "feasible" in exp:
-        assert res.feasible == exp["feasible"], res.why
-    if "fingertip_reason" in exp:
-        assert all(
-            exp["fingertip_reason"] in c.reason
-            for c in res.candidates
-            if c.mode == "fingertip" and c.finger_set == "fingers_120"
-        )
-    if "enclosure_reason" in exp:
-        assert all(exp["enclosure_reason"] in c.reason for c in res.candidates if c.mode == "enclosure")
+    """Each problem's `expected` table holds, as the suite runner judges it."""
+    from vine_plan.bench import _check, _grasp
+
+    data = __import__("tomllib").loads(Path(f"problems/grasp/{name}.toml").read_text())
+    got, _ = _grasp(data, f"problems/grasp/{name}.toml", R)
+    ok, bad = _check(data["expected"], got)
+    assert ok, bad
+
+
+def test_a_candidate_the_nlp_accepts_is_not_refused_by_the_force_check():
+    """The NLP constrains the contact forces the SOCP checks: every candidate that passes the
+    NLP and the re-check also holds its weight in the SOCP."""
+    for name, res in RESULTS.items():
+        for c in res.candidates:
+            if c.solution.feasible and c.force is not None:
+                assert c.force.holds_weight, (name, c.solution.finger_set, c.solution.mode, c.reason)
 
 
 FEASIBLE = [n for n, r in RESULTS.items() if r.feasible]
@@ -81,7 +112,7 @@ def test_feasible_plans_satisfy_every_claim(name):
     segment finish together; counts follow from the kinematics."""
     res = RESULTS[name]
     plan = res.plan
-    assert recheck_grasp(R, res.obj, res.chosen) == []
+    assert recheck_grasp(R, res.obj, res.chosen.solution) == []
     assert limit_violations(plan, R) == []
     dt = 1.0 / MOTOR_RATE_HZ
     x = plan.motor_travel_mm * 1e-3
@@ -105,14 +136,14 @@ def test_fingers_inflate_only_once_seated():
     """The finger channel stays at zero until the inflate segment, after the advance."""
     res = RESULTS["strawberry"]
     plan = res.plan
-    ch = R.tool(res.chosen.finger_set).pressure_channel
+    ch = R.tool(res.chosen.solution.finger_set).pressure_channel
     j = plan.pressure_channels.index(ch)
     inflate = next(s for s in plan.segments if s.kind == "inflate")
     kinds = [s.kind for s in plan.segments]
     assert kinds.index("advance") < kinds.index("inflate") < kinds.index("carry") < kinds.index("release")
     before = plan.pressure_t_s < inflate.t_start_s - 1e-9
     assert np.all(plan.pressure_kpa[before, j] == 0)
-    assert plan.pressure_kpa[:, j].max() == pytest.approx(res.chosen.finger_pressure_pa / 1e3, rel=1e-6)
+    assert plan.pressure_kpa[:, j].max() == pytest.approx(res.chosen.solution.finger_pressure_pa / 1e3, rel=1e-6)
 
 
 def test_plan_file_round_trips_and_refuses_another_robot(tmp_path):
@@ -176,7 +207,7 @@ def test_cli_grasp_json_and_plot(tmp_path, capsys):
 
 def test_cli_infeasible_grasp_exits_3(capsys):
     """No feasible grasp: exit code 3 with the reasons."""
-    assert main(["grasp", "problems/grasp/ball.toml"]) == 3
+    assert main(["grasp", "problems/grasp/beach_ball.toml"]) == 3
     assert "exceeds the largest enclosable" in capsys.readouterr().err
 
 
@@ -197,3 +228,35 @@ def test_cli_bad_object_files_exit_2(tmp_path, capsys, text, needle):
     assert main(["grasp", str(f)]) == 2
     err = capsys.readouterr().err
     assert needle in err and err.count("\n") == 1
+
+
+def test_pull_out_rises_with_body_pressure_and_enclosure_beats_fingertip():
+    """Paper Fig. 5G: for a 100 mm cylinder held at 50 kPa finger pressure, the pull-out force
+    rises with body pressure (5-40 kPa), enclosure above fingertip at every pressure."""
+    from vine_plan.models.objects import parse_object
+    from vine_plan.planning.grasp import pull_out_force
+
+    cyl = parse_object(
+        {
+            "shape": "cylinder",
+            "diameter_mm": 100,
+            "length_mm": 150,
+            "axis": [0, 1, 0],
+            "mass_g": 50,
+            "friction": 0.5,
+            "position_mm": [0, 0, 550],
+            "finger_sets": ["fingers_120"],
+        },
+        "pull_out_cylinder",
+    )
+    res = plan_grasp(R, cyl, rolls=(0.0,))
+    enc, tip = _cand(res, "fingers_120", "enclosure"), _cand(res, "fingers_120", "fingertip")
+    assert enc.feasible and tip.feasible, (enc.reason, tip.reason)
+    curves = {
+        name: [pull_out_force(R, cyl, c.solution, 50e3, pb * 1e3) for pb in (5, 10, 20, 30, 40)]
+        for name, c in (("enclosure", enc), ("fingertip", tip))
+    }
+    for name, f in curves.items():
+        assert all(b >= a - 1e-6 for a, b in itertools.pairwise(f)), (name, f)
+        assert f[-1] > f[0], (name, f)
+    assert all(e > t for e, t in zip(curves["enclosure"], curves["fingertip"], strict=True)), curves

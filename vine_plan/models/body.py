@@ -148,7 +148,16 @@ class Coupling:
     pullout_enclosure: Cubic
     """Enclosure-grasp pull-out [N] of body pressure [Pa]."""
     pullout_fingertip: Cubic
-    """Fingertip-grasp pull-out [N] of body pressure [Pa]."""
+    """Fingertip-grasp pull-out [N] of body pressure [Pa] (reference data, Fig. 5G; the
+    planner's forces come from :mod:`vine_plan.models.contact`, which reproduces its trend)."""
+    reference_length_m: float
+    """Length of the finger whose tip stiffness was measured [m] (k_rot = k_tip L_ref²)."""
+    max_pivot_rad: float
+    """Largest elastic pivot of a finger base before a caged object escapes [rad]."""
+    finger_rigidity_ratio: float
+    """Finger bending stiffness over the interface's at the measuring pressure [-]."""
+    torus_contact_area_m2: float
+    """Contact patch area of an object pressed on the torus [m²] (force ≤ P_body · A)."""
     estimate: bool
     """True when (part of) the data are estimates."""
     source: str
@@ -179,10 +188,29 @@ def load_coupling(path: str = "builtin") -> Coupling:
     check_monotone_table(where, "stiffness.body_pressure_kpa", ps, "stiffness.stiffness_n_mm", k, "N/mm")
     check_monotone_table(where, "pullout.body_pressure_kpa", pp, "pullout.enclosure_n", enc, "N")
     check_monotone_table(where, "pullout.body_pressure_kpa", pp, "pullout.fingertip_n", tip, "N")
+    pivot = d.get("pivot")
+    if not isinstance(pivot, dict):
+        raise field_error(where, "pivot", pivot, "missing table: add [pivot] (see the built-in body_coupling.toml)")
+    nums = {}
+    for table, key, lo, hi in (
+        ("pivot", "reference_length_mm", 1.0, 1000.0),
+        ("pivot", "max_pivot_deg", 0.0, 90.0),
+        ("pivot", "finger_rigidity_ratio", 0.0, 1e6),
+        ("torus", "contact_area_mm2", 0.0, 1e5),
+    ):
+        t = d.get(table)
+        v = t.get(key) if isinstance(t, dict) else None
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo < v <= hi:
+            raise field_error(where, f"{table}.{key}", v, f"must be a finite number in ({lo:g}, {hi:g}]")
+        nums[key] = float(v)
     return Coupling(
         stiffness=Cubic.pchip([x * KPA for x in ps], [v * 1e3 for v in k]),
         pullout_enclosure=Cubic.pchip([x * KPA for x in pp], enc),
         pullout_fingertip=Cubic.pchip([x * KPA for x in pp], tip),
+        reference_length_m=nums["reference_length_mm"] * 1e-3,
+        max_pivot_rad=math.radians(nums["max_pivot_deg"]),
+        finger_rigidity_ratio=nums["finger_rigidity_ratio"],
+        torus_contact_area_m2=nums["contact_area_mm2"] * 1e-6,
         estimate=bool(d.get("estimate", False)),
         source=where,
     )

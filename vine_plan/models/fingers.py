@@ -95,6 +95,10 @@ class FingerDesign:
     """Blocking-force table pressures [Pa], increasing, shape (m,)."""
     force_n: tuple[float, ...]
     """Blocking force at each pressure [N], non-decreasing, shape (m,)."""
+    thickness_m: float = 0.012
+    """Diameter of the inflated finger [m] (fingers are tubes of this diameter)."""
+    standoff_m: float = 0.0
+    """Straight base standoff between the membrane and the pleats [m]."""
     estimate: bool = True
     """True when the tables are estimates rather than measurements."""
     source: str = ""
@@ -152,6 +156,8 @@ class FingerDesign:
             "name": self.name,
             "length_mm": round(self.length_m / MM, 9),
             "pleats": self.pleats,
+            "thickness_mm": round(self.thickness_m / MM, 9),
+            "base_standoff_mm": round(self.standoff_m / MM, 9),
             "estimate": self.estimate,
             "source": self.source,
             "bending": {
@@ -214,6 +220,13 @@ def parse_finger(data: dict, where: str = "<finger>") -> FingerDesign:
     pleats = data.get("pleats")
     if isinstance(pleats, bool) or not isinstance(pleats, int) or pleats < 1:
         raise field_error(where, "pleats", pleats, "must be an integer >= 1")
+    sizes = {}
+    for key, lo in (("thickness_mm", 0.0), ("base_standoff_mm", -1.0)):
+        v = data.get(key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= lo or v > length:
+            allowed = "> 0" if lo == 0.0 else ">= 0"
+            raise field_error(where, key, v, f"must be a finite number {allowed} and at most length_mm [mm]")
+        sizes[key] = float(v) * MM
     bp, ba = _table(data, where, "bending", "pressure_kpa", "angle_deg", "deg")
     fp, ff = _table(data, where, "blocking_force", "pressure_kpa", "force_n", "N")
     return FingerDesign(
@@ -224,6 +237,8 @@ def parse_finger(data: dict, where: str = "<finger>") -> FingerDesign:
         bending_rad=tuple(float(a) * DEG for a in ba),
         force_pressure_pa=tuple(float(p) * KPA for p in fp),
         force_n=tuple(float(f) for f in ff),
+        thickness_m=sizes["thickness_mm"],
+        standoff_m=sizes["base_standoff_mm"],
         estimate=bool(data.get("estimate", False)),
         source=str(data.get("source", "")),
         fit_residual=dict(data.get("fit_residual", {})),

@@ -1,23 +1,23 @@
-"""Grasp geometry of a finger pair on the distal torus (paper Fig. 5, S11; MODEL.md §5).
+"""Enclosure maps of a finger pair on the distal torus (paper Fig. 5B–D, S11; MODEL.md §5).
 
-All in the cross-section plane of :mod:`vine_plan.models.torus`. Objects are circles of
-radius r centred on the midline at height y_c (y_c free). An object is *enclosed* at a
+The maps use the bodies of :mod:`vine_plan.models.contact` (fingers as tubes of their
+thickness, base standoff, the torus ring), at the free finger shape of each pressure,
+for the paper's map object: a long cylinder lying across the finger plane, radius r,
+centred on the midline at height y_c (y_c free). Such a cylinder is *enclosed* at a
 configuration (finger pressure, toroid angle) when:
 
-- clearance: the circle overlaps neither torus cross-section circle nor either finger
-  centerline;
-- fingertip height: the fingertips reach at least the circle's centre height (beyond the
+- clearance: it overlaps neither finger (tube of diameter h) nor the torus ring (a
+  cylinder across the fingers rests on the ring under its axis: y_c ≥ r + R_t);
+- fingertip height: the thickened fingertips reach at least its centre height (beyond the
   widest section);
-- no extraction: the gap between the fingertips is narrower than the object, |x_tip| ≤ r;
-- no crossing: no centerline point crosses the midline (else the fingers interdigitate);
-- collision angle: the fingertip tangent has turned at most ``collision_limit`` inward
-  from the distal direction (our reading of the paper's "empirical angle limit of 100°",
-  Methods: beyond it the opposing fingertips collide);
+- no extraction: the fingertips' gap is narrower than the object, x_tip − h/2 ≤ r;
+- no crossing: no finger crosses the midline (x ≥ h/2 everywhere; else they interdigitate);
+- collision angle: the fingertip tangent turned at most ``collision_limit`` inward from
+  the distal direction (our reading of the paper's "empirical angle limit of 100°");
 - the enclosure condition θ_t − θ_bending − θ_offset < 90°.
 
-The largest enclosable radius comes from geometric bounds then bisection, vectorized
-over configurations (feasibility of a radius is monotone: a smaller circle fits wherever
-a larger one does).
+The largest enclosable radius comes from geometric bounds then bisection, vectorized over
+configurations. The planner's precheck and its initial guesses use these same maps.
 """
 
 from __future__ import annotations
@@ -27,15 +27,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from vine_plan.models._ops import ops
+from vine_plan.models.contact import FingerGeom, finger_axis, finger_base, finger_point, tip_heading
 from vine_plan.models.fingers import FingerDesign
-from vine_plan.models.torus import finger_base, finger_centerline, fingertip, mirror
 from vine_plan.units import DEG
 
 COLLISION_LIMIT_RAD = 100 * DEG
 """Largest inward turn of the fingertip tangent from the distal direction (paper Methods)."""
-CENTERLINE_POINTS = 32
-"""Samples along each centerline for clearance checks."""
+CENTERLINE_POINTS = 33
+"""Samples along each finger's pleats for clearance checks."""
 
 
 def enclosure_margin(toroid_rad, bending_rad, offset_rad):
@@ -44,55 +43,60 @@ def enclosure_margin(toroid_rad, bending_rad, offset_rad):
     return math.pi / 2 - (toroid_rad - bending_rad - offset_rad)
 
 
+def torsional_capacity(mu, patch_radius_m, fn):
+    """Torque a soft circular contact patch resists before spinning, (2/3) μ a F_n [N m]."""
+    return 2.0 / 3.0 * mu * patch_radius_m * fn
+
+
 class PairConfig(NamedTuple):
     """Sampled geometry of a finger pair at a batch of configurations (right finger)."""
 
     points: np.ndarray
-    """Right centerline samples, shape (M, n, 2) [m]."""
+    """Right finger axis samples from base to tip, shape (M, n + 1, 2) [m]."""
     tip: np.ndarray
-    """Right fingertip, shape (M, 2) [m]."""
+    """Right fingertip (axis end), shape (M, 2) [m]."""
     tip_heading: np.ndarray
     """Right fingertip heading from +x, shape (M,) [rad]."""
     enclosing: np.ndarray
     """Enclosure condition holds, shape (M,) bool."""
     crossing: np.ndarray
-    """Some centerline point crosses the midline, shape (M,) bool."""
+    """The fingers touch or cross at the midline, shape (M,) bool."""
     collided: np.ndarray
     """The fingertip turned past the collision limit, shape (M,) bool."""
 
 
 def pair_config(
-    design: FingerDesign,
-    torus_radius_m: float,
-    pressure_pa,
+    fg: FingerGeom,
+    bending_rad,
     toroid_rad,
-    offset_rad: float,
     n: int = CENTERLINE_POINTS,
     collision_limit_rad: float = COLLISION_LIMIT_RAD,
 ) -> PairConfig:
-    """Evaluate the right finger at broadcast configurations (flattened to M)."""
-    p, t = np.broadcast_arrays(np.asarray(pressure_pa, float), np.asarray(toroid_rad, float))
-    p, t = p.ravel(), t.ravel()
-    pts = finger_centerline(design, torus_radius_m, t, p, offset_rad, n)
-    _, _, h0 = finger_base(torus_radius_m, t, offset_rad)
-    heading = h0 + design.bending(p)
-    bend = design.bending(p)
+    """Evaluate the right finger at broadcast (bending, toroid) configurations (flattened to M)."""
+    b, t = np.broadcast_arrays(np.asarray(bending_rad, float), np.asarray(toroid_rad, float))
+    b, t = b.ravel(), t.ravel()
+    s = np.linspace(0.0, 1.0, n)
+    x, y, _ = finger_point(fg, t[:, None], b[:, None], s[None, :])
+    bx, by, _ = finger_base(fg, t)
+    pts = np.concatenate([np.stack([bx, by], axis=-1)[:, None, :], np.stack([x, y], axis=-1)], axis=1)
+    heading = tip_heading(fg, t, b)
     return PairConfig(
         points=pts,
         tip=pts[:, -1, :],
         tip_heading=heading,
-        enclosing=enclosure_margin(t, bend, offset_rad) > 0,
-        crossing=pts[:, :, 0].min(axis=1) < -1e-12,
+        enclosing=enclosure_margin(t, b, fg.offset_rad) > 0,
+        crossing=pts[:, :, 0].min(axis=1) < fg.thickness_m / 2 - 1e-12,
         collided=heading - math.pi / 2 > collision_limit_rad,
     )
 
 
-def _clear_at_radius(points, y_top, r, rt):
-    """Whether a circle of radius r (M,) fits on the midline somewhere in [y_lo(r), y_top]
-    clear of the torus circles and of the centerline points (M, n, 2)."""
+def lowest_clear_center(points, y_top, r, rt, pad):
+    """Lowest centre height in [r + R_t, y_top] at which a circle of radius r (M,) on the
+    midline stays at least ``pad`` from every axis point (M, n, 2); NaN where none, shape (M,)."""
     x, y = points[..., 0], points[..., 1]
-    y_lo = np.sqrt(r * r + 2.0 * r * rt)  # clear of both torus circles (centres (±R_t, 0))
-    h2 = (r * r)[:, None] - x * x
+    y_lo = r + rt  # clear of the torus ring under the cylinder's axis
+    rr = (r + pad)[:, None]
+    h2 = rr * rr - x * x
     near = h2 > 0
     h = np.sqrt(np.where(near, h2, 0.0))
     a = np.where(near, y - h, np.inf)  # excluded open intervals (a, b) of centre heights
@@ -100,46 +104,52 @@ def _clear_at_radius(points, y_top, r, rt):
     cand = np.concatenate([y_lo[:, None], b], axis=1)  # the feasible set's lowest point is one of these
     blocked = ((cand[:, :, None] > a[:, None, :]) & (cand[:, :, None] < b[:, None, :])).any(axis=-1)
     ok = (cand >= y_lo[:, None] - 1e-15) & (cand <= y_top[:, None]) & ~blocked
-    return ok.any(axis=1)
+    return np.where(ok, cand, np.inf).min(axis=1, initial=np.inf)
 
 
-def _largest_clear_radius(points, y_top, rt, tol_m: float):
+def _clear_at_radius(points, y_top, r, rt, pad):
+    return np.isfinite(lowest_clear_center(points, y_top, r, rt, pad))
+
+
+def _largest_clear_radius(points, y_top, rt, pad, tol_m: float):
     """Largest clear radius by geometric bounds then bisection (vectorized), shape (M,)."""
     m = points.shape[0]
-    hi = np.sqrt(rt * rt + np.maximum(y_top, 0.0) ** 2) - rt  # y_lo(r) <= y_top bound
+    hi = np.maximum(y_top - rt, 0.0)  # y_lo(r) = r + R_t <= y_top
     lo = np.zeros(m)
-    exact = _clear_at_radius(points, y_top, hi, rt)
+    exact = _clear_at_radius(points, y_top, hi, rt, pad)
     lo = np.where(exact, hi, lo)
-    active = ~exact & (y_top >= 0)
+    active = ~exact & (y_top >= rt)
     while np.any(active & (hi - lo > tol_m)):
         mid = 0.5 * (lo + hi)
-        ok = _clear_at_radius(points, y_top, mid, rt)
+        ok = _clear_at_radius(points, y_top, mid, rt, pad)
         lo = np.where(active & ok, mid, lo)
         hi = np.where(active & ~ok, mid, hi)
-    return np.where(y_top >= 0, lo, np.nan)
+    return np.where(y_top >= rt, lo, np.nan)
 
 
-def max_enclosable_radius(
-    design: FingerDesign,
-    torus_radius_m: float,
-    pressure_pa,
-    toroid_rad,
-    offset_rad: float,
-    tol_m: float = 1e-5,
-    n: int = CENTERLINE_POINTS,
-    collision_limit_rad: float = COLLISION_LIMIT_RAD,
+def max_enclosable_radius_at_bending(
+    fg: FingerGeom, bending_rad, toroid_rad, tol_m: float = 1e-5, n: int = CENTERLINE_POINTS
 ) -> np.ndarray:
-    """Largest enclosable cylinder radius [m] at each (pressure, toroid) pair (broadcast),
-    NaN where nothing can be enclosed; vectorized. Shape: the broadcast shape."""
-    shape = np.broadcast_shapes(np.shape(pressure_pa), np.shape(toroid_rad))
-    c = pair_config(design, torus_radius_m, pressure_pa, toroid_rad, offset_rad, n, collision_limit_rad)
-    r = _largest_clear_radius(c.points, c.tip[:, 1], torus_radius_m, tol_m)
-    valid = c.enclosing & ~c.crossing & ~c.collided & (r >= np.abs(c.tip[:, 0]))
+    """Largest enclosable cylinder radius [m] at broadcast (bending, toroid) configurations,
+    NaN where nothing can be enclosed; shape: the broadcast shape."""
+    shape = np.broadcast_shapes(np.shape(bending_rad), np.shape(toroid_rad))
+    c = pair_config(fg, bending_rad, toroid_rad, n)
+    reach = c.tip[:, 1] + fg.thickness_m / 2  # the thickened fingertip's farthest extent
+    r = _largest_clear_radius(c.points, reach, fg.torus_radius_m, fg.thickness_m / 2, tol_m)
+    valid = c.enclosing & ~c.crossing & ~c.collided & (r >= c.tip[:, 0] - fg.thickness_m / 2)
     return np.where(valid, r, np.nan).reshape(shape)
 
 
+def max_enclosable_radius(
+    design: FingerDesign, fg: FingerGeom, pressure_pa, toroid_rad, tol_m: float = 1e-5
+) -> np.ndarray:
+    """Largest enclosable cylinder radius [m] at each (pressure, toroid) pair (broadcast),
+    the fingers at their free shape; NaN where nothing can be enclosed (paper Fig. 5C)."""
+    return max_enclosable_radius_at_bending(fg, design.bending(np.asarray(pressure_pa, float)), toroid_rad, tol_m)
+
+
 class BestEnclosure(NamedTuple):
-    """The largest object a pair encloses at one pressure, over all toroid angles."""
+    """The largest object a pair encloses at one bending, over all toroid angles."""
 
     radius_m: float
     """Largest enclosable radius [m] (NaN when none)."""
@@ -150,151 +160,53 @@ class BestEnclosure(NamedTuple):
 
 
 def best_enclosable_radius(
-    design: FingerDesign,
-    torus_radius_m: float,
-    pressure_pa: float,
-    offset_rad: float,
-    step_rad: float = 1 * DEG,
-    tol_rad: float = 1e-4,
+    design: FingerDesign, fg: FingerGeom, pressure_pa: float, step_rad: float = 1 * DEG, tol_rad: float = 1e-4
 ) -> BestEnclosure:
     """Largest enclosable radius over toroid angle at a pressure: a grid finds the best cell,
     bisection then finds the upper edge of its feasible band (the diameter grows with toroid
     angle inside a band, so the best is at the edge)."""
+    bend = float(design.bending(pressure_pa))
     grid = np.arange(0.0, math.pi + 1e-12, step_rad)
-    r = max_enclosable_radius(design, torus_radius_m, pressure_pa, grid, offset_rad)
+    r = max_enclosable_radius_at_bending(fg, bend, grid)
     if np.all(np.isnan(r)):
         return BestEnclosure(math.nan, math.nan, "none")
     k = int(np.nanargmax(r))
-    while k + 1 < len(grid) and not np.isnan(r[k + 1]):
+    while k + 1 < len(grid) and not np.isnan(r[k + 1]) and r[k + 1] >= r[k]:
         k += 1
     if k + 1 == len(grid):
         return BestEnclosure(float(r[k]), float(grid[k]), "torus")
+    if not np.isnan(r[k + 1]):
+        return BestEnclosure(float(r[k]), float(grid[k]), "clearance")
     lo, hi = float(grid[k]), float(grid[k + 1])
     while hi - lo > tol_rad:
         mid = 0.5 * (lo + hi)
-        ok = not np.isnan(max_enclosable_radius(design, torus_radius_m, pressure_pa, mid, offset_rad))
+        ok = not np.isnan(max_enclosable_radius_at_bending(fg, bend, mid))
         lo, hi = (mid, hi) if ok else (lo, mid)
-    best = float(max_enclosable_radius(design, torus_radius_m, pressure_pa, lo, offset_rad))
-    limit = "enclosure" if enclosure_margin(hi, design.bending(pressure_pa), offset_rad) <= 0 else "extraction"
+    best = max(float(max_enclosable_radius_at_bending(fg, bend, lo)), float(r[k]))
+    limit = "enclosure" if enclosure_margin(hi, bend, fg.offset_rad) <= 0 else "extraction"
     return BestEnclosure(best, lo, limit)
 
 
-def max_enclosable_radius_scan(
-    design: FingerDesign,
-    torus_radius_m: float,
-    pressure_pa: float,
-    toroid_rad: float,
-    offset_rad: float,
-    radii_m,
-    n: int = CENTERLINE_POINTS,
-    collision_limit_rad: float = COLLISION_LIMIT_RAD,
-) -> float:
+def max_enclosable_radius_scan(fg: FingerGeom, bending_rad: float, toroid_rad: float, radii_m) -> float:
     """Brute-force reference: the largest radius of ``radii_m`` that satisfies every condition,
-    each checked on a fine grid of centre heights; NaN if none."""
-    c = pair_config(design, torus_radius_m, pressure_pa, toroid_rad, offset_rad, n, collision_limit_rad)
+    each checked on a fine grid of centre heights and a dense finger; NaN if none."""
+    c = pair_config(fg, bending_rad, toroid_rad, 257)
     if c.crossing[0] or c.collided[0] or not c.enclosing[0]:
         return math.nan
     pts, tip = c.points[0], c.tip[0]
+    h2 = fg.thickness_m / 2
     best = math.nan
     for r in np.sort(np.asarray(radii_m, float)):
-        if r < abs(tip[0]):
+        if r < tip[0] - h2:
             continue
-        y_lo = math.sqrt(r * r + 2 * r * torus_radius_m)
-        if y_lo > tip[1]:
+        y_lo = r + fg.torus_radius_m
+        if y_lo > tip[1] + h2:
             break
-        yc = np.linspace(y_lo, tip[1], 4001)
+        yc = np.linspace(y_lo, tip[1] + h2, 4001)
         d = np.sqrt(pts[None, :, 0] ** 2 + (yc[:, None] - pts[None, :, 1]) ** 2).min(axis=1)
-        if np.any(d >= r):
+        if np.any(d >= r + h2):
             best = r
     return best
-
-
-def collision_pressure(
-    design: FingerDesign,
-    torus_radius_m: float,
-    toroid_rad: float,
-    offset_rad: float,
-    max_pressure_pa: float,
-    tol_pa: float = 1.0,
-    collision_limit_rad: float = COLLISION_LIMIT_RAD,
-) -> float:
-    """Lowest pressure [Pa] at which the pair crosses or collides at a toroid angle; NaN if never
-    up to ``max_pressure_pa``."""
-
-    def closed(p):
-        c = pair_config(design, torus_radius_m, p, toroid_rad, offset_rad, collision_limit_rad=collision_limit_rad)
-        return bool(c.crossing[0] or c.collided[0])
-
-    if closed(0.0):
-        return 0.0
-    if not closed(max_pressure_pa):
-        return math.nan
-    lo, hi = 0.0, max_pressure_pa
-    while hi - lo > tol_pa:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if closed(mid) else (mid, hi)
-    return hi
-
-
-def min_closable_radius(
-    design: FingerDesign,
-    torus_radius_m: float,
-    toroid_rad: float,
-    offset_rad: float,
-    max_pressure_pa: float,
-    tol_m: float = 1e-5,
-) -> float:
-    """Smallest object radius [m] the pair closes on at a toroid angle before the fingertips
-    cross (interdigitation): the pocket left between fingers and torus at the collision
-    pressure (or at full pressure if they never meet). A smaller object is never squeezed."""
-    pc = collision_pressure(design, torus_radius_m, toroid_rad, offset_rad, max_pressure_pa)
-    p = max_pressure_pa if math.isnan(pc) else max(pc - 1.0, 0.0)
-    c = pair_config(design, torus_radius_m, p, toroid_rad, offset_rad)
-    return float(_largest_clear_radius(c.points, c.tip[:, 1], torus_radius_m, tol_m)[0])
-
-
-# --------------------------------------------------------------------------------------
-# Fingertip forces (Fig. 5E).
-
-
-def fingertip_force_direction(tip_heading_rad):
-    """Unit fingertip force, normal to the distal finger tangent, toward the centre of
-    curvature (the finger curls counter-clockwise): ``(fx, fy)``."""
-    o = ops(tip_heading_rad)
-    return o.cos(tip_heading_rad + math.pi / 2), o.sin(tip_heading_rad + math.pi / 2)
-
-
-def decompose_force(fx, fy, nx, ny):
-    """Normal and tangential components of a force on a surface with outward unit normal
-    (nx, ny): ``(F_n, F_t)``, F_n > 0 pressing into the surface, F_t along (−ny, nx)."""
-    return -(fx * nx + fy * ny), fx * -ny + fy * nx
-
-
-def friction_margin(fn, ft, mu):
-    """μ F_n − |F_t| [N]; ≥ 0 when the contact holds (|F_t| ≤ μ F_n, paper Fig. 5E)."""
-    o = ops(fn, ft, mu)
-    return mu * fn - o.fabs(ft)
-
-
-def torsional_capacity(mu, patch_radius_m, fn):
-    """Torque a soft circular contact patch resists before spinning, (2/3) μ a F_n [N m]."""
-    return 2.0 / 3.0 * mu * patch_radius_m * fn
-
-
-def contact_on_cylinder(
-    design: FingerDesign,
-    torus_radius_m: float,
-    pressure_pa: float,
-    toroid_rad: float,
-    offset_rad: float,
-    center_y_m: float,
-):
-    """Normalized (F_n, F_t) of the right fingertip's unit force on a cylinder centred at
-    (0, center_y_m) touched at the fingertip (Fig. 5E(ii))."""
-    x, y, h = fingertip(design, torus_radius_m, toroid_rad, pressure_pa, offset_rad)
-    d = math.hypot(x, y - center_y_m)
-    fx, fy = fingertip_force_direction(h)
-    return decompose_force(fx, fy, x / d, (y - center_y_m) / d)
 
 
 # --------------------------------------------------------------------------------------
@@ -317,38 +229,46 @@ def _torus_arc(rt: float, theta_from: float, theta_to: float, k: int = 12) -> np
     return np.column_stack([rt - rt * np.cos(th), rt * np.sin(th)])
 
 
-def reachable_workspace(design: FingerDesign, torus_radius_m: float, offset_rad: float, pressures_pa, toroids_rad):
+def _mirror(points: np.ndarray) -> np.ndarray:
+    out = np.array(points, dtype=float, copy=True)
+    out[..., 0] *= -1.0
+    return out
+
+
+def reachable_workspace(design: FingerDesign, fg: FingerGeom, pressures_pa, toroids_rad):
     """Union over pressures and toroid sweeps of the regions bounded by consecutive finger
-    centerlines and their base arcs, both fingers (S11), less the robot's own body. A
-    shapely geometry [m]."""
+    axes and their base arcs, both fingers (S11), less the robot's own body. A shapely
+    geometry [m]."""
     import shapely
 
     polys = []
     t = np.asarray(toroids_rad, float)
     for p in np.asarray(pressures_pa, float):
-        lines = finger_centerline(design, torus_radius_m, t, p, offset_rad)
+        bend = float(design.bending(p))
+        lines = [finger_axis(fg, tk, bend) for tk in t]
         for k in range(len(t) - 1):
-            ring = np.vstack([lines[k], lines[k + 1][::-1], _torus_arc(torus_radius_m, t[k + 1], t[k])])
+            ring = np.vstack([lines[k], lines[k + 1][::-1], _torus_arc(fg.torus_radius_m, t[k + 1], t[k])])
             poly = shapely.make_valid(shapely.Polygon(ring))
-            polys += [poly, shapely.make_valid(shapely.Polygon(mirror(ring)))]
-    return shapely.union_all(polys).difference(body_region(torus_radius_m))
+            polys += [poly, shapely.make_valid(shapely.Polygon(_mirror(ring)))]
+    return shapely.union_all(polys).difference(body_region(fg.torus_radius_m))
 
 
-def enclosure_workspace(design: FingerDesign, torus_radius_m: float, offset_rad: float, pressures_pa, toroids_rad):
-    """Union of the regions bounded by both centerlines and the torus bases over the
+def enclosure_workspace(design: FingerDesign, fg: FingerGeom, pressures_pa, toroids_rad):
+    """Union of the regions bounded by both fingers and the torus bases over the
     enclosure-compatible configurations (Fig. 5D(ii), S11). A shapely geometry [m]."""
     import shapely
 
     polys = []
     for p in np.asarray(pressures_pa, float):
+        bend = float(design.bending(p))
         for t in np.asarray(toroids_rad, float):
-            c = pair_config(design, torus_radius_m, p, t, offset_rad)
+            c = pair_config(fg, bend, t)
             if not c.enclosing[0] or c.crossing[0] or c.collided[0]:
                 continue
             right = c.points[0]
-            base = _torus_arc(torus_radius_m, 0.0, t)
-            ring = np.vstack([base, right, mirror(right)[::-1], mirror(base)[::-1]])
+            base = _torus_arc(fg.torus_radius_m, 0.0, t)
+            ring = np.vstack([base, right, _mirror(right)[::-1], _mirror(base)[::-1]])
             polys.append(shapely.make_valid(shapely.Polygon(ring)))
     if not polys:
         return shapely.Polygon()
-    return shapely.union_all(polys).difference(body_region(torus_radius_m))
+    return shapely.union_all(polys).difference(body_region(fg.torus_radius_m))

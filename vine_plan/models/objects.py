@@ -55,6 +55,12 @@ class ObjectSpec:
     """Where the object comes from (paper table, figure)."""
     expected: dict | None = None
     """Optional expected outcome (for benchmark problems)."""
+    modes: tuple[str, ...] = ("enclosure", "fingertip")
+    """Grasp modes the planner may use (an experiment may prescribe one)."""
+    finger_sets: tuple[str, ...] | None = None
+    """Finger sets the planner may use (None: every finger set of the robot)."""
+    approach_roll_rad: float | None = None
+    """Roll of the robot's base for this grasp [rad] (None: any roll the robot allows)."""
 
     @property
     def main_dimension_m(self) -> float:
@@ -70,7 +76,8 @@ class ObjectSpec:
             return math.hypot(self.dims_m[0] / 2, self.dims_m[1] / 2)
         return 0.5 * math.sqrt(sum(d * d for d in self.dims_m))
 
-    def _frame(self) -> np.ndarray:
+    def frame(self) -> np.ndarray:
+        """Object axes e1 (cylinder axis or first box edge), e2, e3 as rows, base frame."""
         a = np.asarray(self.axis, float)
         ref = np.array([0.0, 0.0, 1.0]) if abs(a[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
         b = np.cross(ref, a)
@@ -86,7 +93,7 @@ class ObjectSpec:
         if self.shape == "cylinder":
             c = abs(float(np.dot(d, self.axis)))
             return 0.5 * (c * self.dims_m[1] + math.sqrt(max(0.0, 1 - c * c)) * self.dims_m[0])
-        e = self._frame()
+        e = self.frame()
         return 0.5 * float(sum(abs(np.dot(d, e[i])) * self.dims_m[i] for i in range(3)))
 
 
@@ -122,7 +129,11 @@ ALLOWED = {
     "max_contact_force_n",
     "source",
     "expected",
+    "modes",
+    "finger_sets",
+    "approach_roll_deg",
 }
+GRASP_MODES = ("enclosure", "fingertip")
 
 
 def parse_object(d: dict, where: str = "<object>") -> ObjectSpec:
@@ -152,6 +163,25 @@ def parse_object(d: dict, where: str = "<object>") -> ObjectSpec:
     n = math.sqrt(sum(a * a for a in axis))
     place = _vec(d["place_mm"], where, "place_mm") if "place_mm" in d else None
     fmax = _num(d, "max_contact_force_n", where, "N", default=None)
+    modes = d.get("modes", list(GRASP_MODES))
+    if (
+        not isinstance(modes, list)
+        or not modes
+        or any(m not in GRASP_MODES for m in modes)
+        or len(set(modes)) < len(modes)
+    ):
+        raise field_error(
+            where, "modes", modes, f"must be a non-empty list of distinct modes from {', '.join(GRASP_MODES)}"
+        )
+    roll = number_field(d, "approach_roll_deg", where, "deg", lo=-180.0, hi=180.0, default=None)
+    sets = d.get("finger_sets")
+    if sets is not None and (
+        not isinstance(sets, list)
+        or not sets
+        or not all(isinstance(x, str) and x for x in sets)
+        or len(set(sets)) < len(sets)
+    ):
+        raise field_error(where, "finger_sets", sets, "must be a non-empty list of distinct finger set names")
     return ObjectSpec(
         name=str(name),
         shape=shape,
@@ -165,6 +195,9 @@ def parse_object(d: dict, where: str = "<object>") -> ObjectSpec:
         max_contact_force_n=fmax,
         source=str(d.get("source", "")),
         expected=dict(d["expected"]) if isinstance(d.get("expected"), dict) else None,
+        modes=tuple(modes),
+        approach_roll_rad=None if roll is None else math.radians(roll),
+        finger_sets=None if sets is None else tuple(sets),
     )
 
 

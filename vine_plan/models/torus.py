@@ -21,7 +21,7 @@ import numpy as np
 
 from vine_plan.errors import InvalidInputError
 from vine_plan.models._ops import ops
-from vine_plan.models.fingers import FingerDesign, arc_point, centerline, finger_of
+from vine_plan.models.fingers import finger_of
 from vine_plan.models.kinematics import TipState, distal_frame_xyz, rotate_planar_xyz
 from vine_plan.robot import RobotSpec
 from vine_plan.units import DEG
@@ -51,30 +51,6 @@ def finger_base(torus_radius_m: float, toroid_rad, offset_rad):
     return rt - rt * o.cos(toroid_rad), rt * o.sin(toroid_rad), math.pi - toroid_rad + offset_rad
 
 
-def fingertip(design: FingerDesign, torus_radius_m: float, toroid_rad, pressure_pa, offset_rad):
-    """Right fingertip point and heading in the cross-section: ``(x, y, heading)``.
-
-    Floats, NumPy arrays (broadcast) or CasADi expressions.
-    """
-    x0, y0, h0 = finger_base(torus_radius_m, toroid_rad, offset_rad)
-    return arc_point(x0, y0, h0, design.curvature(pressure_pa), design.length_m)
-
-
-def finger_centerline(
-    design: FingerDesign, torus_radius_m: float, toroid_rad, pressure_pa, offset_rad, n: int = 32
-) -> np.ndarray:
-    """Right finger centerline in the cross-section, shape (..., n, 2) [m] (numeric)."""
-    x0, y0, h0 = finger_base(torus_radius_m, np.asarray(toroid_rad, float), offset_rad)
-    return centerline(design, pressure_pa, x0, y0, h0, n)
-
-
-def mirror(points: np.ndarray) -> np.ndarray:
-    """The left finger from the right one: x → −x."""
-    out = np.array(points, dtype=float, copy=True)
-    out[..., 0] *= -1.0
-    return out
-
-
 class FingerSetPose(NamedTuple):
     """Both fingers of a set in the base frame."""
 
@@ -100,15 +76,26 @@ def cross_section_to_base(robot: RobotSpec, state: TipState, azimuth_rad: float,
 
 
 def finger_set_pose(
-    robot: RobotSpec, state: TipState, finger_set: str, pressure_pa: float, n: int = 32
+    robot: RobotSpec,
+    state: TipState,
+    finger_set: str,
+    pressure_pa: float,
+    n: int = 32,
+    bending_rad: float | None = None,
 ) -> FingerSetPose:
-    """Where a robot's finger set is, in the base frame, at a state and finger pressure."""
+    """Where a robot's finger set is, in the base frame, at a state and finger pressure: the
+    fingers' axes (:mod:`vine_plan.models.contact`), at their free shape or at ``bending_rad``
+    where an object blocks them."""
+    from vine_plan.models.contact import FingerGeom, finger_axis
+
     tool = robot.tool(finger_set)
     design = finger_of(robot, finger_set)
     rt = robot.torus_radius_m
     theta = toroid_angle(rt, float(state.zeta_m) + tool.material_m)
     check_toroid(theta, f"toroid angle of {finger_set}")
-    right = finger_centerline(design, rt, theta, pressure_pa, tool.anchor_offset_rad, n)
+    fg = FingerGeom.of(design, tool.anchor_offset_rad, rt)
+    bend = float(design.bending(pressure_pa)) if bending_rad is None else bending_rad
+    right = finger_axis(fg, theta, bend, n)
     lines = np.stack(
         [
             cross_section_to_base(robot, state, tool.azimuth_rad, right),

@@ -1,14 +1,23 @@
-"""Contact-force check of a chosen grasp: a second-order-cone program (cvxpy + Clarabel).
+"""Contact-force check of a grasp: a second-order-cone program (cvxpy + Clarabel).
 
-Soft-finger contacts: at contact i with inward normal n_i and tangents t1_i, t2_i the
-object receives f_i = n_i f_n + t1_i f_t1 + t2_i f_t2 and a torsional moment τ_i n_i, with
-‖(f_t1, f_t2, τ_i / e)‖ ≤ μ f_n (e = (2/3) a, the patch's torsion lever) and f_n ≤ the
-contact's force capacity. The contact forces must balance the object's weight plus a
-disturbance λ d for each of several directions d (±x, ±y, ±z in the base frame, and the
-pull-out direction −n_E); the problem maximizes the common λ. The answer, λ in newtons,
-is the grasp's margin: the largest extra load it holds in every tested direction.
+The contacts and their force laws are those of :mod:`vine_plan.models.contact` (the
+NLP constrains the same ones). At contact i with inward normal n_i the object receives
+f_i and a torsional moment τ_i n_i, with ‖(f_i − (f_i·n_i) n_i, τ_i / e)‖ ≤ μ f_i·n_i
+(e = (2/3) a, the soft patch's torsion lever), a normal force of at most the contact's
+capacity (zero where the bodies do not touch), and for a finger the moment of f_i about
+its base, in the closing sense, between the active squeeze and the squeeze plus the
+passive pivot's share (the pivots react to the in-plane part of a load: the weight's
+in-plane share, and all of an in-plane disturbance).
 
-The problem is built once per contact count with parameters (cvxpy DPP), then re-solved.
+Load cases: the weight alone (its forces are the ones reported), and the weight plus a
+disturbance λ d for each of seven directions d: ±u, ±n, ±v of the finger frame and the
+pull-out direction (along the tip direction, away from the robot); seven pull-out
+directions give the pull-out force of paper Fig. 5G. The problem maximizes
+the common λ: the grasp's margin, the largest extra load [N] held in every tested
+direction.
+
+The problem is built once (cvxpy DPP, one shape: two fingers plus the torus ring
+samples) and re-solved with new parameters.
 """
 
 from __future__ import annotations
@@ -19,23 +28,12 @@ from functools import lru_cache
 
 import numpy as np
 
-from vine_plan.models.body import G as GRAVITY
+from vine_plan.models.contact import RING_SAMPLES, TOUCH_M, Contact, passive_share
 
-N_DIRECTIONS = 7
-
-
-@dataclass(frozen=True)
-class Contact:
-    """One contact on the object."""
-
-    point_m: np.ndarray
-    """Contact point, base frame [m], shape (3,)."""
-    normal: np.ndarray
-    """Unit normal pointing into the object, shape (3,)."""
-    max_force_n: float
-    """Largest normal force the contact can press with [N] (inf for the torus)."""
-    label: str
-    """Which body makes the contact."""
+N_CONTACTS = 2 + RING_SAMPLES
+DIRECTIONS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
+"""Disturbance directions in the finger frame (u, n, v); the pull-out direction +n is the
+third and is also reported on its own."""
 
 
 @dataclass(frozen=True)
@@ -50,82 +48,128 @@ class ForceCheck:
     """cvxpy's status."""
     solve_time_ms: float
     """Wall time of the solve [ms]."""
-    directions: tuple[tuple[float, float, float], ...]
-    """The disturbance directions tested."""
+    forces: tuple[tuple[np.ndarray, float], ...] = ()
+    """Per contact, the force on the object [N] (finger frame, shape (3,)) and torsion [N m]
+    that hold the weight alone."""
 
 
-@lru_cache(maxsize=4)
-def _problem(k: int):
+def _cross(r) -> np.ndarray:
+    x, y, z = r
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+@lru_cache(maxsize=1)
+def _problem():
     import cvxpy as cp
 
-    grasp = [cp.Parameter((6, 4 * k), name=f"G{j}") for j in range(N_DIRECTIONS)]
-    load = cp.Parameter((6, N_DIRECTIONS), name="load")  # weight wrench (same) per direction
-    dist = cp.Parameter((6, N_DIRECTIONS), name="dist")  # unit disturbance wrench per direction
-    mu = cp.Parameter(nonneg=True, name="mu")
-    cap = cp.Parameter(k, nonneg=True, name="cap")
+    k = N_CONTACTS
+    proj = [cp.Parameter((3, 3), name=f"P{i}") for i in range(k)]
+    nrm = [cp.Parameter(3, name=f"n{i}") for i in range(k)]
+    mu_nrm = [cp.Parameter(3, name=f"mun{i}") for i in range(k)]
+    arm = [cp.Parameter((3, 3), name=f"C{i}") for i in range(k)]
+    tors = [cp.Parameter(3, name=f"en{i}") for i in range(k)]
+    row = [cp.Parameter(3, name=f"m{i}") for i in range(2)]
+    cases = 1 + len(DIRECTIONS) + 1
+    m_lo = cp.Parameter(2, name="m_lo")
+    m_hi = cp.Parameter((2, cases), name="m_hi")
+    cap = cp.Parameter((k, cases), nonneg=True, name="cap")
+    weight = cp.Parameter(3, name="weight")
+    dirs = cp.Parameter((3, cases), name="dirs")
     lam = cp.Variable(nonneg=True, name="lam")
-    cons = []
-    for j in range(N_DIRECTIONS):
-        f = cp.Variable(4 * k)
-        cons.append(grasp[j] @ f + load[:, j] + lam * dist[:, j] == 0)
+    cons = [lam <= 100.0]
+    first = None
+    for j in range(cases):
+        f = cp.Variable((3, k), name=f"f{j}")
+        tau = cp.Variable(k, name=f"tau{j}")
+        if j == 0:
+            first = (f, tau)
+        load = lam * dirs[:, j] if j > 0 else 0.0
+        cons.append(cp.sum(f, axis=1) + weight + load == 0)
+        cons.append(sum(arm[i] @ f[:, i] + tau[i] * tors[i] for i in range(k)) == 0)
         for i in range(k):
-            fn, ft1, ft2, tau = f[4 * i], f[4 * i + 1], f[4 * i + 2], f[4 * i + 3]
-            cons += [cp.SOC(mu * fn, cp.hstack([ft1, ft2, tau])), fn <= cap[i]]
-    prob = cp.Problem(cp.Maximize(lam), cons)
-    return prob, grasp, load, dist, mu, cap, lam
+            normal = nrm[i] @ f[:, i]
+            cone = cp.SOC(mu_nrm[i] @ f[:, i], cp.hstack([proj[i] @ f[:, i], tau[i]]))
+            cons += [cone, normal <= cap[i, j]]
+        for i in range(2):
+            cons += [row[i] @ f[:, i] >= m_lo[i], row[i] @ f[:, i] <= m_hi[i, j]]
+    f0, _ = first
+    objective = cp.Maximize(lam - 1e-3 * cp.sum(cp.abs(f0)))
+    prob = cp.Problem(objective, cons)
+    params = {
+        "proj": proj,
+        "nrm": nrm,
+        "arm": arm,
+        "tors": tors,
+        "row": row,
+        "m_lo": m_lo,
+        "m_hi": m_hi,
+        "cap": cap,
+        "mu_nrm": mu_nrm,
+        "weight": weight,
+        "dirs": dirs,
+    }
+    return prob, params, lam, first
 
 
-def _frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    t1 = np.cross(n, ref)
-    t1 /= np.linalg.norm(t1)
-    return t1, np.cross(n, t1)
+PULL_OUT = (0.0, 1.0, 0.0)
+"""Distal extraction along the tip direction, finger frame."""
 
 
 def check_contact_forces(
     contacts: list[Contact],
-    com_m,
-    mass_kg: float,
+    com: np.ndarray,
+    weight_n: np.ndarray,
     friction: float,
     patch_radius_m: float,
-    gravity_dir,
-    pull_dir,
-    cap_inf_n: float = 1e3,
+    directions: tuple[tuple[float, float, float], ...] = (*DIRECTIONS, PULL_OUT),
 ) -> ForceCheck:
-    """Largest extra load the contacts hold in every tested direction (SOCP, Clarabel)."""
+    """Largest extra load the contacts hold in every one of ``directions`` (SOCP, Clarabel).
+
+    ``contacts``: the two finger contacts then the ring samples (finger frame);
+    ``com``: the centre of mass [m]; ``weight_n``: the weight [N], both in the finger frame;
+    ``directions``: seven unit disturbance directions (default ±u, ±n, ±v and the pull-out;
+    seven times :data:`PULL_OUT` gives the pull-out force)."""
     import cvxpy as cp
 
     t0 = time.perf_counter()
-    k = len(contacts)
-    prob, grasp, load, dist, mu, cap, lam = _problem(k)
-    com = np.asarray(com_m, float)
+    if len(contacts) != N_CONTACTS:
+        raise ValueError(f"{len(contacts)} contacts: expected the two fingers and {RING_SAMPLES} ring samples")
+    prob, prm, lam, (f0, tau0) = _problem()
     e = 2.0 / 3.0 * patch_radius_m
-    cols = []
-    for c in contacts:
+    com = np.asarray(com, float)
+    if len(directions) != len(DIRECTIONS) + 1:
+        raise ValueError(f"{len(directions)} directions: expected {len(DIRECTIONS) + 1}")
+    dirs = np.zeros((3, 1 + len(directions)))
+    dirs[:, 1:] = np.array(directions, float).T
+    w_share = passive_share(weight_n)
+    # the pivots resist the in-plane part of a load: the weight's share, all of an in-plane push
+    shares = [w_share] + [1.0 if abs(dirs[2, j]) < 0.5 else w_share for j in range(1, dirs.shape[1])]
+    caps = np.zeros((N_CONTACTS, dirs.shape[1]))
+    for i, c in enumerate(contacts):
         n = np.asarray(c.normal, float) / np.linalg.norm(c.normal)
-        t1, t2 = _frame(n)
-        arm = np.asarray(c.point_m, float) - com
-        block = np.zeros((6, 4))
-        for col, v in enumerate((n, t1, t2)):
-            block[:3, col] = v
-            block[3:, col] = np.cross(arm, v)
-        block[3:, 3] = e * n  # torsion, scaled so the cone entry is τ / e
-        cols.append(block)
-    gmat = np.hstack(cols)
-    weight = np.concatenate([np.asarray(gravity_dir, float) * GRAVITY * mass_kg, np.zeros(3)])
-    dirs = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)]
-    pull = np.asarray(pull_dir, float) / np.linalg.norm(pull_dir)
-    dirs.append(tuple(float(v) for v in pull))
-    for j in range(N_DIRECTIONS):
-        grasp[j].value = gmat
-    load.value = np.tile(weight[:, None], (1, N_DIRECTIONS))
-    dist.value = np.vstack([np.array(dirs, float).T, np.zeros((3, N_DIRECTIONS))])
-    mu.value = friction
-    cap.value = np.array([min(c.max_force_n, cap_inf_n) for c in contacts])
+        prm["proj"][i].value = np.eye(3) - np.outer(n, n)
+        prm["nrm"][i].value = n
+        prm["mu_nrm"][i].value = friction * n
+        prm["arm"][i].value = _cross(np.asarray(c.point, float) - com)
+        prm["tors"][i].value = e * n
+        if c.gap_m <= TOUCH_M:
+            caps[i] = [min(c.normal_capacity(sh), 1e3) for sh in shares]
+    for i in range(2):
+        c = contacts[i]
+        r = np.asarray(c.point, float) - np.asarray(c.base, float)
+        prm["row"][i].value = c.sign * np.array([-r[1], r[0], 0.0])
+    prm["m_lo"].value = np.array([contacts[i].m_active for i in range(2)])
+    prm["m_hi"].value = np.array([[contacts[i].moment_range(sh)[1] for sh in shares] for i in range(2)])
+    prm["cap"].value = caps
+    prm["weight"].value = np.asarray(weight_n, float)
+    prm["dirs"].value = dirs
     try:
         prob.solve(solver=cp.CLARABEL)
     except cp.error.SolverError:
-        return ForceCheck(False, 0.0, "solver_error", (time.perf_counter() - t0) * 1e3, tuple(dirs))
-    ok = prob.status in ("optimal", "optimal_inaccurate")
-    margin = float(lam.value) if ok and lam.value is not None else 0.0
-    return ForceCheck(ok, margin if ok else 0.0, prob.status, (time.perf_counter() - t0) * 1e3, tuple(dirs))
+        return ForceCheck(False, 0.0, "solver_error", (time.perf_counter() - t0) * 1e3)
+    ok = prob.status in ("optimal", "optimal_inaccurate") and lam.value is not None
+    forces = ()
+    if ok:
+        forces = tuple((np.asarray(f0.value[:, i]).copy(), float(tau0.value[i]) * e) for i in range(N_CONTACTS))
+    margin = float(lam.value) if ok else 0.0
+    return ForceCheck(ok, margin, prob.status, (time.perf_counter() - t0) * 1e3, forces)

@@ -15,18 +15,27 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vine_plan.errors import InfeasibleError
-from vine_plan.models.body import check_pressure, pullout_force
-from vine_plan.models.fingers import finger_of
-from vine_plan.models.grasp import COLLISION_LIMIT_RAD, enclosure_margin, pair_config
+from vine_plan.errors import InfeasibleError, InvalidInputError
+from vine_plan.models.body import check_pressure
+from vine_plan.models.contact import TOUCH_M, Config, finger_axis, finger_contacts, penetrations, torus_contacts
+from vine_plan.models.grasp import COLLISION_LIMIT_RAD, enclosure_margin
 from vine_plan.models.kinematics import TipState, validate_tip
 from vine_plan.models.membrane import state_violations
 from vine_plan.models.modes import walls_held_zeta
 from vine_plan.models.objects import ObjectSpec, check_object_outside_robot
-from vine_plan.models.torus import cross_section_to_base, finger_set_pose
+from vine_plan.models.shapes import sdf
+from vine_plan.models.torus import cross_section_to_base
 from vine_plan.plan import Plan
-from vine_plan.planning.forces import Contact, ForceCheck, check_contact_forces
-from vine_plan.planning.grasp_nlp import LIFT_M, MODES, GraspParams, GraspSolution, grasp_nlp, solve_grasp_nlp
+from vine_plan.planning.forces import PULL_OUT, ForceCheck, check_contact_forces
+from vine_plan.planning.grasp_nlp import (
+    LIFT_M,
+    MODES,
+    GraspParams,
+    GraspSolution,
+    finger_geom,
+    grasp_nlp,
+    solve_grasp_nlp,
+)
 from vine_plan.planning.tasks import PlanBuilder
 from vine_plan.robot import RobotSpec
 from vine_plan.units import DEG, KPA, MM
@@ -38,39 +47,64 @@ RETRACT_EXTRA_M = 0.03
 
 
 @dataclass
+class Candidate:
+    """One (finger set, mode) candidate through every check of the planner."""
+
+    solution: GraspSolution
+    """The NLP's answer."""
+    feasible: bool = False
+    """True only when the candidate passed every check: NLP, re-check, forces, sequence."""
+    reason: str = ""
+    """Why it was refused, or the NLP's binding limits."""
+    force: ForceCheck | None = None
+    """The contact-force SOCP's answer (None when not reached)."""
+    plan: Plan | None = None
+    """The timed plan (None when refused)."""
+
+
+@dataclass
 class GraspResult:
     """Everything the planner decided, with timings."""
 
+    robot: RobotSpec
     obj: ObjectSpec
-    candidates: list[GraspSolution]
-    chosen: GraspSolution | None
-    force: ForceCheck | None = None
-    plan: Plan | None = None
-    recheck: list[str] = field(default_factory=list)
+    candidates: list[Candidate]
+    chosen: Candidate | None = None
     timings_ms: dict = field(default_factory=dict)
     why: str = ""
 
     @property
     def feasible(self) -> bool:
         """Whether a plan was made."""
-        return self.plan is not None
+        return self.chosen is not None
+
+    @property
+    def plan(self) -> Plan | None:
+        """The chosen candidate's plan."""
+        return None if self.chosen is None else self.chosen.plan
+
+    @property
+    def force(self) -> ForceCheck | None:
+        """The chosen candidate's force check."""
+        return None if self.chosen is None else self.chosen.force
 
     def summary(self) -> dict:
         """The JSON summary (units at the edge)."""
-        c = self.chosen
         out: dict = {
             "object": self.obj.name,
             "feasible": self.feasible,
             "why": self.why,
-            "candidates": [_candidate_dict(s) for s in self.candidates],
+            "candidates": [_candidate_dict(c) for c in self.candidates],
             "solve_time_ms": round(self.timings_ms.get("total", math.nan), 3),
             "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()},
         }
-        if c is not None and c.feasible:
+        if self.chosen is not None:
+            c = self.chosen.solution
             out.update(
                 {
                     "mode": c.mode,
                     "finger_set": c.finger_set,
+                    "approach_roll_deg": round(c.roll_rad / DEG, 3),
                     "toroid_deg": round(c.toroid_rad / DEG, 3),
                     "finger_pressure_kpa": round(c.finger_pressure_pa / KPA, 3),
                     "body_pressure_kpa": round(c.body_pressure_pa / KPA, 3),
@@ -79,23 +113,26 @@ class GraspResult:
                     "zeta_mm": round(c.zeta_m / MM, 3),
                     "seating_mm": round(c.seating_m / MM, 3),
                     "robustness": round(c.robustness, 4),
-                    "margin_n": None if self.force is None else round(self.force.margin_n, 4),
-                    "holds_weight": None if self.force is None else self.force.holds_weight,
+                    "margin_n": round(self.force.margin_n, 4),
+                    "holds_weight": self.force.holds_weight,
                     "binding": list(c.binding),
                 }
             )
-        if self.plan is not None:
+            out.update(grasp_geometry(self.robot, self.obj, c, self.force))
             out["duration_s"] = round(self.plan.duration_s, 3)
             out["segments"] = [{"kind": s.kind, "duration_s": s.duration_s} for s in self.plan.segments]
         return out
 
 
-def _candidate_dict(s: GraspSolution) -> dict:
+def _candidate_dict(c: Candidate) -> dict:
+    s = c.solution
     d = {
         "finger_set": s.finger_set,
         "mode": s.mode,
+        "approach_roll_deg": round(s.roll_rad / DEG, 3),
         "status": s.status.value,
-        "reason": s.reason,
+        "feasible": c.feasible,
+        "reason": c.reason,
         "iterations": s.stats.get("iterations"),
         "solve_time_ms": round(s.stats.get("solve_time_ms", 0.0), 3),
     }
@@ -106,16 +143,48 @@ def _candidate_dict(s: GraspSolution) -> dict:
             toroid_deg=round(s.toroid_rad / DEG, 3),
             finger_pressure_kpa=round(s.finger_pressure_pa / KPA, 3),
             body_pressure_kpa=round(s.body_pressure_pa / KPA, 3),
+            bending_deg=round(s.bending_rad / DEG, 3),
         )
+    if c.force is not None:
+        d["margin_n"] = round(c.force.margin_n, 4)
     return d
 
 
+def config_of(sol: GraspSolution) -> Config:
+    """The contact model's configuration of a solution."""
+    return Config(
+        sol.toroid_rad, sol.bending_rad, sol.finger_pressure_pa, sol.body_pressure_pa, sol.seating_m, sol.fraction
+    )
+
+
+def contact_set(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution) -> tuple[GraspParams, list]:
+    """The object's parameters and the contacts of a solution (fingers, then the torus ring)."""
+    design, fg = finger_geom(robot, sol.finger_set)
+    prm = GraspParams(robot, sol.finger_set, obj, TipState(sol.tip_m, sol.zeta_m), sol.roll_rad)
+    cfg = config_of(sol)
+    return prm, finger_contacts(robot, design, fg, prm.shape, cfg) + torus_contacts(robot, prm.shape, cfg)
+
+
+def pull_out_force(
+    robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, finger_pressure_pa: float, body_pressure_pa: float
+) -> float:
+    """The largest distal pull [N] a grasp's geometry resists at the given pressures, the object
+    weightless (paper Fig. 5G: pulled along the robot's axis by a force gauge)."""
+    from dataclasses import replace
+
+    at = replace(sol, finger_pressure_pa=finger_pressure_pa, body_pressure_pa=body_pressure_pa)
+    prm, contacts = contact_set(robot, obj, at)
+    com = np.array([0.0, sol.seating_m, 0.0]) + prm.com_m
+    f = check_contact_forces(contacts, com, np.zeros(3), obj.friction, robot.contact_patch_m, (PULL_OUT,) * 7)
+    return f.margin_n
+
+
 def recheck_grasp(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution) -> list[str]:
-    """Re-check a solution with the model functions outside the optimizer; the list of
-    violated claims (empty when every constraint it claims holds)."""
+    """Re-check a solution with the model functions outside the optimizer (dense samples, exact
+    distances); the list of violated claims (empty when every constraint it claims holds)."""
     out: list[str] = []
     tool = robot.tool(sol.finger_set)
-    design = finger_of(robot, sol.finger_set)
+    design, fg = finger_geom(robot, sol.finger_set)
     state = TipState(sol.tip_m, sol.zeta_m)
     out += state_violations(robot, state)
     for ch, p in ((tool.pressure_channel, sol.finger_pressure_pa), ("body", sol.body_pressure_pa)):
@@ -123,72 +192,87 @@ def recheck_grasp(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution) -> list
             check_pressure(robot, ch, p)
         except Exception as e:  # noqa: BLE001 - collected as a reason
             out.append(str(e))
-    prm = GraspParams(robot, sol.finger_set, obj, state)
-    r = prm.radius_m
-    rt = robot.torus_radius_m
-    c = pair_config(design, rt, sol.finger_pressure_pa, sol.toroid_rad, tool.anchor_offset_rad, n=64)
-    tol = 1e-6
-    if c.crossing[0]:
-        out.append("a finger crosses the midline")
-    pts = c.points[0]
-    dist = np.sqrt(pts[:, 0] ** 2 + (pts[:, 1] - sol.seating_m) ** 2)
-    if dist.min() < r - tol:
-        out.append(f"a finger penetrates the object by {(r - dist.min()) / MM:.2f} mm")
-    if sol.seating_m < math.sqrt(r * r + 2 * r * rt) - tol:
-        out.append("the object overlaps the torus")
+    prm = GraspParams(robot, sol.finger_set, obj, state, sol.roll_rad)
+    cfg = config_of(sol)
+    for pair, depth in penetrations(fg, prm.shape, cfg).items():
+        if depth > TOUCH_M:
+            out.append(f"{pair.replace('_', '-')} overlap of {depth / MM:.2f} mm")
+    if sol.bending_rad > float(design.bending(sol.finger_pressure_pa)) + 1e-6:
+        out.append("fingers bent beyond their free shape")
     centre = cross_section_to_base(robot, state, tool.azimuth_rad, np.array([0.0, sol.seating_m]))
-    if np.linalg.norm(centre - np.asarray(obj.position_m)) > 1e-6:
+    if np.linalg.norm(centre - np.asarray(obj.position_m)) > 1e-5:
         out.append("the object centre is not on the gripper axis")
+    axis = finger_axis(fg, sol.toroid_rad, sol.bending_rad)
+    tip = axis[-1]
+    heading = math.pi - sol.toroid_rad + fg.offset_rad + sol.bending_rad
+    if heading - math.pi / 2 > COLLISION_LIMIT_RAD + 1e-6:
+        out.append("fingertips past the collision angle")
+    h2 = fg.thickness_m / 2
     if sol.mode == "enclosure":
-        if enclosure_margin(sol.toroid_rad, sol.bending_rad, tool.anchor_offset_rad) < -tol:
+        if enclosure_margin(sol.toroid_rad, sol.bending_rad, fg.offset_rad) < -1e-6:
             out.append("enclosure condition violated")
-        if c.tip[0, 1] < sol.seating_m - tol:
-            out.append("fingertips below the object's widest section")
-        if c.tip[0, 0] > r + tol:
+        if tip[1] + h2 < sol.seating_m + prm.widest.top_m - 1e-5:
+            out.append("fingertips short of the object's widest section")
+        if tip[0] - h2 > prm.widest.half_width_m + 1e-5:
             out.append("fingertip gap wider than the object")
-        if c.tip_heading[0] - math.pi / 2 > COLLISION_LIMIT_RAD + tol:
-            out.append("fingertips past the collision angle")
-        if pullout_force(robot, sol.body_pressure_pa, "enclosure") < obj.mass_kg * 9.81 - 1e-6:
-            out.append("weight above the enclosure holding capacity")
+    else:
+        gap = float(sdf(prm.shape, tip[0], tip[1], 0.0, sol.seating_m)) - h2
+        if abs(gap) > TOUCH_M:
+            out.append(f"fingertips do not touch the object (gap {gap / MM:.2f} mm)")
     return out
 
 
-def _contacts(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution) -> list[Contact]:
-    tool = robot.tool(sol.finger_set)
-    design = finger_of(robot, sol.finger_set)
-    state = TipState(sol.tip_m, sol.zeta_m)
-    pose = finger_set_pose(robot, state, sol.finger_set, sol.finger_pressure_pa, n=64)
-    c = np.asarray(obj.position_m, float)
-    out = []
-    if sol.mode == "fingertip":
-        for k in range(2):
-            tip = pose.tips_m[k]
-            out.append(
-                Contact(
-                    tip,
-                    (c - tip) / np.linalg.norm(c - tip),
-                    float(design.blocking_force(sol.finger_pressure_pa)),
-                    f"fingertip {k + 1}",
-                )
-            )
-        return out
-    cap = float(pullout_force(robot, sol.body_pressure_pa, "enclosure")) / 2
-    for k in range(2):
-        line = pose.centerlines_m[k]
-        i = int(np.argmin(np.linalg.norm(line - c, axis=1)))
-        out.append(Contact(line[i], (c - line[i]) / np.linalg.norm(c - line[i]), cap, f"finger {k + 1}"))
-    rt = robot.torus_radius_m
-    for sign, az in ((1, tool.azimuth_rad), (1, tool.azimuth_rad + math.pi)):
-        centre_cs = np.array([sign * rt, 0.0])
-        obj_cs = np.array([0.0, sol.seating_m])
-        d = (obj_cs - centre_cs) / np.linalg.norm(obj_cs - centre_cs)
-        p = cross_section_to_base(robot, state, az, centre_cs + rt * d)
-        out.append(Contact(p, (c - p) / np.linalg.norm(c - p), math.inf, "torus"))
-    return out
+def _evaluate(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, start: TipState, t: dict) -> Candidate:
+    """Every check after the NLP: re-check, contact forces, sequence and timing."""
+    cand = Candidate(sol, reason=sol.reason)
+    if not sol.feasible:
+        return cand
+    problems = recheck_grasp(robot, obj, sol)
+    if problems:
+        cand.reason = "re-check failed: " + "; ".join(problems)
+        return cand
+    ta = time.perf_counter()
+    prm, contacts = contact_set(robot, obj, sol)
+    com = np.array([0.0, sol.seating_m, 0.0]) + prm.com_m
+    cand.force = check_contact_forces(contacts, com, prm.weight_n, obj.friction, robot.contact_patch_m)
+    tb = time.perf_counter()
+    t["forces"] = t.get("forces", 0.0) + (tb - ta) * 1e3
+    if not cand.force.holds_weight:
+        cand.reason = f"the contact forces cannot hold the object's weight (SOCP: {cand.force.status})"
+        return cand
+    try:
+        cand.plan = build_grasp_sequence(robot, obj, sol, start, robot.tool(sol.finger_set).pressure_channel)
+    except InfeasibleError as e:
+        cand.reason = str(e)
+        return cand
+    finally:
+        t["sequence"] = t.get("sequence", 0.0) + (time.perf_counter() - tb) * 1e3
+    cand.feasible = True
+    return cand
 
 
-def plan_grasp(robot: RobotSpec, obj: ObjectSpec, start: TipState | None = None) -> GraspResult:
-    """Plan a grasp of ``obj``; an infeasible object gives a result with ``plan = None`` and reasons."""
+def approach_rolls(robot: RobotSpec, obj: ObjectSpec) -> tuple[float, ...]:
+    """The rolls a grasp of ``obj`` may be approached at: the object's, if it asks for one the
+    robot allows, else every roll the robot's mounting allows."""
+    if obj.approach_roll_rad is None:
+        return robot.rolls_rad
+    for r in robot.rolls_rad:
+        if abs(r - obj.approach_roll_rad) < 1e-9:
+            return (r,)
+    allowed = ", ".join(f"{math.degrees(r):g}" for r in robot.rolls_rad)
+    raise InvalidInputError(
+        f"{obj.name}: approach_roll_deg = {math.degrees(obj.approach_roll_rad):g}: robot {robot.name!r} "
+        f"allows rolls of {allowed} deg (mounting.roll_deg)"
+    )
+
+
+def plan_grasp(
+    robot: RobotSpec, obj: ObjectSpec, start: TipState | None = None, rolls: tuple[float, ...] | None = None
+) -> GraspResult:
+    """Plan a grasp of ``obj``: every candidate (finger set, mode, approach roll) through every
+    check, the best feasible one chosen (robustness first, then objective); an infeasible
+    object gives a result with ``plan = None`` and every candidate's reason. ``rolls``
+    overrides the approach rolls (a task cannot turn the base mid-way)."""
     t0 = time.perf_counter()
     start = TipState.home(robot) if start is None else start
     validate_tip(start.tip_m, "start tip")
@@ -196,63 +280,115 @@ def plan_grasp(robot: RobotSpec, obj: ObjectSpec, start: TipState | None = None)
     sets = [t.name for t in robot.tools_of("finger_set")]
     if not sets:
         raise InfeasibleError(f"robot {robot.name!r} has no finger set to grasp with")
-    cands = []
-    for fs in sets:
-        prm = GraspParams(robot, fs, obj, start)
-        for mode in MODES:
-            cands.append(solve_grasp_nlp(grasp_nlp(robot, fs, mode), prm))
-    t1 = time.perf_counter()
-
-    feasible = sorted((c for c in cands if c.feasible), key=lambda c: (-round(c.robustness, 3), c.objective))
-    result = GraspResult(obj, cands, None, timings_ms={"nlp": (t1 - t0) * 1e3})
-    t_forces = t_seq = 0.0
-    for cand in feasible:
-        problems = recheck_grasp(robot, obj, cand)
-        if problems:
-            result.recheck.append(f"{cand.finger_set}/{cand.mode}: re-check failed: " + "; ".join(problems))
-            continue
-        ta = time.perf_counter()
-        force = check_contact_forces(
-            _contacts(robot, obj, cand),
-            np.asarray(obj.position_m) + np.asarray(obj.com_offset_m),
-            obj.mass_kg,
-            obj.friction,
-            robot.contact_patch_m,
-            robot.gravity_dir,
-            -cand.tip_m / np.linalg.norm(cand.tip_m),
-        )
-        tb = time.perf_counter()
-        t_forces += tb - ta
-        if not force.holds_weight:
-            result.recheck.append(
-                f"{cand.finger_set}/{cand.mode}: the contact forces cannot hold the object's "
-                f"weight (friction cones and finger forces, SOCP: {force.status})"
+    for name in obj.finger_sets or ():
+        if name not in sets:
+            raise InvalidInputError(
+                f"{obj.name}: finger_sets: {name!r} is not a finger set of robot {robot.name!r} ({', '.join(sets)})"
             )
-            continue
-        try:
-            plan = build_grasp_sequence(robot, obj, cand, start, robot.tool(cand.finger_set).pressure_channel)
-        except InfeasibleError as e:
-            result.recheck.append(f"{cand.finger_set}/{cand.mode}: {e}")
-            t_seq += time.perf_counter() - tb
-            continue
-        t_seq += time.perf_counter() - tb
-        result.chosen, result.force, result.plan = cand, force, plan
-        break
-    result.timings_ms.update(forces=t_forces * 1e3, sequence=t_seq * 1e3, total=(time.perf_counter() - t0) * 1e3)
-    if result.chosen is None:
-        reasons = [c.reason for c in cands if not c.feasible] + result.recheck
-        result.why = "no feasible grasp: " + " | ".join(reasons)
-        return result
-    ch = result.chosen
-    n_ok = len(feasible)
-    result.why = (
-        f"{ch.mode} grasp with {ch.finger_set}: robustness {ch.robustness:.2f}, objective {ch.objective:.3f}, "
-        f"holds {result.force.margin_n:.2f} N more in every direction"
-        + (f" (best of {n_ok} feasible)" if n_ok > 1 else " (the only feasible candidate)")
-        + ("; rejected before it: " + " | ".join(result.recheck) if result.recheck else "")
+    sols = []
+    for roll in approach_rolls(robot, obj) if rolls is None else rolls:
+        for fs in obj.finger_sets or sets:
+            prm = GraspParams(robot, fs, obj, start, roll)
+            for mode in MODES:
+                if mode in obj.modes:
+                    sols.append(solve_grasp_nlp(grasp_nlp(robot, fs, mode), prm))
+    t1 = time.perf_counter()
+    timings = {"nlp": (t1 - t0) * 1e3}
+    cands = [_evaluate(robot, obj, s, start, timings) for s in sols]
+    result = GraspResult(robot, obj, cands, timings_ms=timings)
+    ok = sorted(
+        (c for c in cands if c.feasible), key=lambda c: (-round(c.solution.robustness, 3), c.solution.objective)
     )
-    result.plan.summary = result.summary()
+    timings["total"] = (time.perf_counter() - t0) * 1e3
+    if not ok:
+        result.why = "no feasible grasp: " + " | ".join(
+            f"{c.solution.finger_set}/{c.solution.mode}{_roll_tag(c.solution)}: {c.reason}" for c in cands
+        )
+        return result
+    ch = result.chosen = ok[0]
+    s = ch.solution
+    result.why = (
+        f"{s.mode} grasp with {s.finger_set}{_roll_tag(s, ' at roll ')}: robustness {s.robustness:.2f}, "
+        f"objective {s.objective:.3f}, "
+        f"holds {ch.force.margin_n:.2f} N more in every direction"
+        + (f" (best of {len(ok)} feasible)" if len(ok) > 1 else " (the only feasible candidate)")
+    )
+    ch.plan.summary = result.summary()
     return result
+
+
+def _roll_tag(s: GraspSolution, sep: str = "@") -> str:
+    return f"{sep}{math.degrees(s.roll_rad):.0f}" + (" deg" if sep != "@" else "") if s.roll_rad else ""
+
+
+def grasp_geometry(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, force: ForceCheck) -> dict:
+    """What the grasp looks like, base frame, mm: the fingers' axes with their thickness, the
+    object, the torus and the contacts with the forces that hold the weight, so anyone can
+    check non-penetration and equilibrium with their own code."""
+    design, fg = finger_geom(robot, sol.finger_set)
+    tool = robot.tool(sol.finger_set)
+    state = TipState(sol.tip_m, sol.zeta_m)
+    prm, contacts = contact_set(robot, obj, sol)
+    u, n, v = prm.frame
+    g = np.asarray(sol.tip_m, float) - robot.torus_radius_m * n
+
+    def base(p):
+        p = np.asarray(p, float)
+        return g + p[..., :1] * u + p[..., 1:2] * n + p[..., 2:3] * v
+
+    axis = finger_axis(fg, sol.toroid_rad, sol.bending_rad)
+    fingers = []
+    for side, sx in (("R", 1.0), ("L", -1.0)):
+        pts = np.column_stack([sx * axis[:, 0], axis[:, 1], np.zeros(len(axis))])
+        fingers.append(
+            {
+                "name": f"{sol.finger_set} {side}",
+                "points_mm": np.round(base(pts) / MM, 4).tolist(),
+                "thickness_mm": round(fg.thickness_m / MM, 4),
+            }
+        )
+    geo_obj = {
+        "shape": obj.shape,
+        "center_mm": np.round(np.asarray(obj.position_m) / MM, 4).tolist(),
+        "axis": np.round(np.asarray(obj.axis), 6).tolist(),
+    }
+    if obj.shape == "box":
+        geo_obj["size_mm"] = [round(d / MM, 4) for d in obj.dims_m]
+    else:
+        geo_obj["diameter_mm"] = round(obj.dims_m[0] / MM, 4)
+        if obj.shape == "cylinder":
+            geo_obj["length_mm"] = round(obj.dims_m[1] / MM, 4)
+    out_contacts = []
+    for c, (f, tau) in zip(contacts, force.forces, strict=True):
+        if c.gap_m > TOUCH_M:
+            continue
+        out_contacts.append(
+            {
+                "on": sol.finger_set + c.on[len("finger") :] if c.on.startswith("finger") else "torus",
+                "point_mm": np.round(base(c.point) / MM, 4).tolist(),
+                "normal": np.round(c.normal @ prm.frame, 6).tolist(),
+                "force_n": np.round(f @ prm.frame, 6).tolist(),
+                "normal_force_n": round(float(f @ c.normal), 6),
+                "torsion_nm": round(tau, 8),
+                "gap_mm": round(c.gap_m / MM, 4),
+            }
+        )
+    del design, tool, state
+    return {
+        "geometry": {
+            "fingers": fingers,
+            "object": geo_obj,
+            "torus": {
+                "center_mm": np.round(g / MM, 4).tolist(),
+                "axis": np.round(n, 6).tolist(),
+                "ring_radius_mm": round(robot.torus_radius_m / MM, 4),
+                "tube_radius_mm": round(robot.torus_radius_m / MM, 4),
+            },
+        },
+        "weight_n": np.round(prm.weight_n @ prm.frame, 6).tolist(),
+        "center_of_mass_mm": np.round(base(np.array([0.0, sol.seating_m, 0.0]) + prm.com_m) / MM, 4).tolist(),
+        "contacts": out_contacts,
+    }
 
 
 def build_grasp_sequence(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, start: TipState, channel: str) -> Plan:
@@ -300,7 +436,7 @@ def build_grasp_sequence(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, 
     b.move("carry", TipState(carry_tip, sol.zeta_m), note)
     b.hold("release", {channel: 0.0}, f"deflate {sol.finger_set} to release")
     cn = carry_tip / np.linalg.norm(carry_tip)
-    back = carry_tip - (sol.seating_m + r + RETRACT_EXTRA_M) * cn
+    back = carry_tip - (sol.seating_m + max(r, prm.widest.half_depth_m) + RETRACT_EXTRA_M) * cn
     b.move(
         "retract",
         TipState(back, walls_held_zeta(robot, b.state, back)),

@@ -256,10 +256,10 @@ def plan_task(robot: RobotSpec, data: dict, where: str = "<task>", base: Path | 
             entry["support_mm"] = d / MM
         elif kind == "grasp":
             obj = load_object(base / s["object"])
-            res = plan_grasp(robot, obj, b.state)
+            res = plan_grasp(robot, obj, b.state, rolls=(0.0,))  # the base cannot be turned mid-task
             if not res.feasible:
                 raise InfeasibleError(f"{name}: {res.why}")
-            ch = res.chosen
+            ch = res.chosen.solution
             seq = build_grasp_sequence(robot, obj, ch, b.state, robot.tool(ch.finger_set).pressure_channel)
             for seg in seq.segments[:4]:  # approach, transport, advance, inflate
                 if seg.kind == "inflate":

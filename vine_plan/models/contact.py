@@ -1,0 +1,288 @@
+"""The one contact model of a grasp (paper Fig. 5, S10–S12; MODEL.md §4–5).
+
+Used by the grasp NLP (CasADi expressions), by the contact-force SOCP and by the
+re-check and JSON output (numbers), so a grasp the optimizer calls feasible is judged by
+the same bodies and the same force laws everywhere.
+
+Bodies, in the finger frame of :mod:`vine_plan.models.shapes` (x lateral, y distal, w
+out of the finger plane):
+
+- **Fingers with thickness.** A finger is a tube of diameter h around its axis. Its
+  axis starts h/2 off the torus surface (it sits on the membrane) at toroid angle θ_t,
+  runs a straight base standoff s0 along the base heading γ0 = π − θ_t + θ_offset, then
+  the pleated length L at constant curvature θ/L. The left finger is the mirror image.
+  When the object blocks a finger, its bending θ is below the free bending θ_free(p_f)
+  of its pressure.
+- **The torus** is the ring of tube radius R_t around the core circle of radius R_t in
+  the distal plane (not only its two cross-section circles): an object lying across the
+  fingers rests on the ring under its axis.
+- **The object** is its true solid (:func:`vine_plan.models.shapes.sdf`).
+
+Force laws on a finger contact (force on the object f, normal N, friction T, S,
+torsion τ):
+
+- friction cone with a soft patch: ‖(T, S, τ/e)‖ ≤ μ N, e = (2/3) a (paper Fig. 5E);
+- the moment of f about the finger's base, in the closing sense, lies in
+  [M_a, M_a + s M_p] (s: the in-plane share of the load, :func:`passive_share`):
+  active squeeze from a linear force–stroke law, M_a = F_block(p) L (1 − θ/θ_free(p)):
+  zero at the free shape, the blocking moment when fully blocked (paper S10 measures
+  F_block at the distal region of a finger blocked from the start);
+  passive caging from the base pivot, M_p = k_rot φ_max: inflated fingers "pivot
+  primarily at their bases under external loading" (paper Results, Fig. 5F), with the
+  pivot stiffness from the measured fingertip stiffness, k_rot = k_tip(P_body) L_ref²
+  (measured with the finger at 50 kPa), softened at lower finger pressure in series
+  with the finger's own stiffness;
+- the normal force is at most (F_block L + M_p) / ℓ at a distance ℓ from the base
+  (an inflated fabric beam cannot push harder along its length).
+
+A torus contact presses with at most P_body·A_T (the membrane's pressure on a contact
+patch of area A_T) inside the same friction cone. Contacts exist only where the bodies
+touch (gap within :data:`TOUCH_M`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from vine_plan.models._ops import ops
+from vine_plan.models.body import load_coupling
+from vine_plan.models.fingers import FingerDesign, arc_point
+from vine_plan.models.shapes import sdf, sdf_gradient
+from vine_plan.models.torus import finger_base as torus_anchor
+
+TOUCH_M = 0.5e-3
+"""Gap below which two bodies touch [m] (the contact tolerance)."""
+RING_SAMPLES = 12
+"""Samples of the torus core circle in the object–torus clearance and contacts."""
+REFERENCE_PRESSURE_PA = 50e3
+"""Finger pressure of the paper's stiffness and pull-out measurements (S12) [Pa]."""
+
+
+class FingerGeom(NamedTuple):
+    """The numbers the finger geometry needs (hashable)."""
+
+    length_m: float
+    """Pleated length L [m]."""
+    thickness_m: float
+    """Diameter h of the inflated finger [m]."""
+    standoff_m: float
+    """Straight base standoff s0 between the membrane and the pleats [m]."""
+    offset_rad: float
+    """Anchor-string offset θ_offset [rad]."""
+    torus_radius_m: float
+    """R_t [m]."""
+
+    @classmethod
+    def of(cls, design: FingerDesign, offset_rad: float, torus_radius_m: float) -> FingerGeom:
+        """The geometry of a design mounted with an anchor offset on a torus."""
+        return cls(design.length_m, design.thickness_m, design.standoff_m, offset_rad, torus_radius_m)
+
+
+def finger_base(fg: FingerGeom, toroid_rad):
+    """Right finger axis start and base heading: ``(x, y, heading)``: the membrane anchor
+    (:func:`vine_plan.models.torus.finger_base`) moved h/2 along the torus's outward normal."""
+    o = ops(toroid_rad)
+    x, y, heading = torus_anchor(fg.torus_radius_m, toroid_rad, fg.offset_rad)
+    h2 = fg.thickness_m / 2
+    return x - h2 * o.cos(toroid_rad), y + h2 * o.sin(toroid_rad), heading
+
+
+def pleat_start(fg: FingerGeom, toroid_rad):
+    """Where the pleated part begins (end of the standoff): ``(x, y, heading)``."""
+    o = ops(toroid_rad)
+    x, y, h = finger_base(fg, toroid_rad)
+    return x + fg.standoff_m * o.cos(h), y + fg.standoff_m * o.sin(h), h
+
+
+def finger_point(fg: FingerGeom, toroid_rad, bending_rad, fraction):
+    """Right finger axis point at a fraction of the pleated length (1 = fingertip):
+    ``(x, y, heading)``. Floats, arrays or CasADi."""
+    x0, y0, h0 = pleat_start(fg, toroid_rad)
+    return arc_point(x0, y0, h0, bending_rad / fg.length_m, fraction * fg.length_m)
+
+
+def finger_axis(fg: FingerGeom, toroid_rad: float, bending_rad: float, n: int = 33) -> np.ndarray:
+    """Right finger axis from its base to its tip, shape (n + 1, 2) [m] (numeric): the base
+    point, then ``n`` points along the pleats."""
+    base = np.array(finger_base(fg, float(toroid_rad))[:2])
+    x, y, _ = finger_point(fg, float(toroid_rad), float(bending_rad), np.linspace(0.0, 1.0, n))
+    return np.vstack([base, np.column_stack([x, y])])
+
+
+def ring_points(torus_radius_m: float, k: int = RING_SAMPLES) -> np.ndarray:
+    """Samples of the torus core circle in the finger frame, shape (k, 3) [m]."""
+    phi = 2 * math.pi * np.arange(k) / k
+    return torus_radius_m * np.column_stack([np.cos(phi), np.zeros(k), np.sin(phi)])
+
+
+def tip_heading(fg: FingerGeom, toroid_rad, bending_rad):
+    """Fingertip heading from +x [rad]."""
+    return math.pi - toroid_rad + fg.offset_rad + bending_rad
+
+
+# --------------------------------------------------------------------------------------
+# Force laws.
+
+
+def active_moment(design: FingerDesign, pressure_pa, bending_rad):
+    """Squeeze moment about the finger base [N m]: F_block(p) L (1 − θ/θ_free(p))."""
+    o = ops(pressure_pa, bending_rad)
+    free = design.bending(pressure_pa)
+    stroke = (free - bending_rad) / o.fmax(free, 1e-6)
+    return design.blocking_force(pressure_pa) * design.length_m * stroke
+
+
+def blocking_moment(design: FingerDesign, pressure_pa):
+    """Moment of the fully blocked finger about its base [N m]: F_block(p) L."""
+    return design.blocking_force(pressure_pa) * design.length_m
+
+
+def pivot_stiffness(robot, design: FingerDesign, body_pressure_pa, finger_pressure_pa):
+    """Rotational stiffness of the finger–body interface [N m/rad] (Fig. 5F): the measured
+    fingertip stiffness times L_ref², in series with the finger's own stiffness, which
+    grows with finger pressure (1/ratio of the interface's at the measuring pressure)."""
+    o = ops(body_pressure_pa, finger_pressure_pa)
+    c = load_coupling(robot.coupling_file)
+    k_meas = c.stiffness(body_pressure_pa) * c.reference_length_m**2
+    q = o.fmax(finger_pressure_pa / REFERENCE_PRESSURE_PA, 1e-3)
+    ratio = c.finger_rigidity_ratio
+    return k_meas * (1 + 1 / ratio) * q / (q + 1 / ratio)
+
+
+def passive_moment(robot, design: FingerDesign, body_pressure_pa, finger_pressure_pa):
+    """Largest passive moment of the base pivot before the object escapes [N m]: k_rot φ_max."""
+    c = load_coupling(robot.coupling_file)
+    return pivot_stiffness(robot, design, body_pressure_pa, finger_pressure_pa) * c.max_pivot_rad
+
+
+def passive_share(load) -> float:
+    """Share of a load (finger frame, shape (3,)) that lies in the finger plane [-]: the base
+    pivots react to in-plane displacement of the object (caging); a load across the plane
+    displaces it along the fingers' width and is carried by friction on the squeeze alone."""
+    load = np.asarray(load, float)
+    total = float(np.linalg.norm(load))
+    return 1.0 if total == 0.0 else float(np.hypot(load[0], load[1])) / total
+
+
+def torus_capacity(robot, body_pressure_pa):
+    """Largest normal force of a torus contact [N]: P_body · A_T."""
+    return body_pressure_pa * load_coupling(robot.coupling_file).torus_contact_area_m2
+
+
+def gate(gap_m, eps: float = 0.0):
+    """1 where bodies touch, falling to 0 at a gap of :data:`TOUCH_M`; with ``eps`` a smooth
+    version for the NLP (positive, and unclamped above 1, where bodies would overlap)."""
+    o = ops(gap_m)
+    z = 1.0 - gap_m / TOUCH_M
+    if eps:
+        return 0.5 * (z + o.sqrt(z * z + eps * eps))
+    return o.fmin(o.fmax(z, 0.0 * z), 1.0 + 0.0 * z)
+
+
+# --------------------------------------------------------------------------------------
+# The contact set of a configuration (numeric).
+
+
+class Contact(NamedTuple):
+    """One potential contact on the object, finger frame."""
+
+    on: str
+    """``finger R``/``finger L`` (the set's fingers) or ``torus``."""
+    point: np.ndarray
+    """Contact point on the object surface [m], shape (3,)."""
+    normal: np.ndarray
+    """Unit normal into the object, shape (3,)."""
+    gap_m: float
+    """Gap between the bodies there [m] (≤ TOUCH_M: touching)."""
+    max_normal_n: float
+    """Largest normal force [N]."""
+    base: np.ndarray | None = None
+    """Finger base point [m], shape (3,), for the moment law (None for the torus)."""
+    sign: float = 1.0
+    """+1 right finger (closing counter-clockwise), −1 left."""
+    m_active: float = 0.0
+    """Active squeeze moment M_a about the base [N m]."""
+    m_passive: float = 0.0
+    """Passive pivot moment M_p (before the load's in-plane share) [N m]."""
+    m_block: float = 0.0
+    """Blocking moment F_block L [N m]."""
+    lever_m: float = 1.0
+    """Distance from the finger base to the contact [m]."""
+
+    def moment_range(self, share: float) -> tuple[float, float]:
+        """[M_a, M_a + share M_p]: the allowed closing moment of the contact force [N m]."""
+        return self.m_active, self.m_active + share * self.m_passive
+
+    def normal_capacity(self, share: float) -> float:
+        """Largest normal force [N] with ``share`` of the passive pivot (fingers), the torus cap."""
+        if self.base is None:
+            return self.max_normal_n
+        return (self.m_block + share * self.m_passive) / self.lever_m
+
+
+class Config(NamedTuple):
+    """A grasp configuration in the finger frame."""
+
+    toroid_rad: float
+    bending_rad: float
+    finger_pressure_pa: float
+    body_pressure_pa: float
+    center_y_m: float
+    fraction: float
+    """Where on the pleats the right finger's modelled contact lies (1 = fingertip)."""
+
+
+def finger_contacts(robot, design, fg: FingerGeom, shape, cfg: Config, share: float = 1.0) -> list[Contact]:
+    """The two finger contacts of a configuration (right, then its mirror image);
+    ``max_normal_n`` with ``share`` of the passive pivot (:func:`passive_share` of the load)."""
+    m_a = float(active_moment(design, cfg.finger_pressure_pa, cfg.bending_rad))
+    m_p = float(passive_moment(robot, design, cfg.body_pressure_pa, cfg.finger_pressure_pa))
+    m_b = float(blocking_moment(design, cfg.finger_pressure_pa))
+    bx, by, _ = finger_base(fg, cfg.toroid_rad)
+    out = []
+    for sign, label in ((1.0, "finger R"), (-1.0, "finger L")):
+        x, y, _ = finger_point(fg, cfg.toroid_rad, cfg.bending_rad, cfg.fraction)
+        q = np.array([sign * x, y, 0.0])
+        g = sdf_gradient(shape, q[0], q[1], q[2], cfg.center_y_m)
+        gap = float(sdf(shape, q[0], q[1], q[2], cfg.center_y_m)) - fg.thickness_m / 2
+        point = q - (fg.thickness_m / 2 + gap) * g
+        base = np.array([sign * bx, by, 0.0])
+        lever = max(float(np.linalg.norm(point - base)), 1e-3)
+        out.append(Contact(label, point, -g, gap, (m_b + share * m_p) / lever, base, sign, m_a, m_p, m_b, lever))
+    return out
+
+
+def torus_contacts(robot, shape, cfg: Config) -> list[Contact]:
+    """The torus contacts: one per core-circle sample, gapped where the object is clear."""
+    rt = robot.torus_radius_m
+    cap = float(torus_capacity(robot, cfg.body_pressure_pa))
+    out = []
+    for c in ring_points(rt):
+        d = float(sdf(shape, c[0], c[1], c[2], cfg.center_y_m))
+        g = sdf_gradient(shape, c[0], c[1], c[2], cfg.center_y_m)
+        out.append(Contact("torus", c - d * g, -g, d - rt, cap))
+    return out
+
+
+def penetrations(fg: FingerGeom, shape, cfg: Config, n: int = 129) -> dict[str, float]:
+    """Largest penetration [m] (positive = overlap) of each body pair, from dense samples:
+    finger–object, finger–finger (midline), finger–torus (own ring side), object–torus."""
+    axis = finger_axis(fg, cfg.toroid_rad, cfg.bending_rad, n)
+    h2 = fg.thickness_m / 2
+    rt = fg.torus_radius_m
+    obj = min(
+        float(np.min(sdf(shape, s * axis[:, 0], axis[:, 1], 0.0 * axis[:, 1], cfg.center_y_m))) for s in (1.0, -1.0)
+    )
+    pleats = axis[2:]  # beyond the base point, which sits on the membrane
+    torus_d = np.hypot(pleats[:, 0] - rt, pleats[:, 1]) - rt
+    ring = ring_points(rt, 72)
+    obj_torus = float(np.min(sdf(shape, ring[:, 0], ring[:, 1], ring[:, 2], cfg.center_y_m))) - rt
+    return {
+        "finger_object": h2 - obj,
+        "finger_finger": h2 - float(np.min(axis[:, 0])),
+        "finger_torus": h2 - float(np.min(torus_d)),
+        "object_torus": -obj_torus,
+    }
