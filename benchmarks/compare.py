@@ -29,7 +29,7 @@ from vine_plan.models.kinematics import TipState, counts_to_travel
 from vine_plan.models.objects import load_object
 from vine_plan.planning.delivery import _held_karp, _heuristic, cost_tensor, parse_delivery
 from vine_plan.planning.grasp import plan_grasp
-from vine_plan.planning.grasp_nlp import GraspParams, _initial_guess, grasp_nlp, solve_grasp_nlp
+from vine_plan.planning.grasp_nlp import GraspParams, _initial_guesses, grasp_nlp, solve_grasp_nlp
 from vine_plan.robot import default_robot
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -40,14 +40,16 @@ def nlp_vs_baselines(robot) -> None:
     head = f"   {'object':<20}{'IPOPT ms':>10}{'SLSQP/IPOPT':>13}{'grid/IPOPT':>12}"
     print(head + f"{'f IPOPT':>9}{'f SLSQP':>9}{'f grid':>9}")
     start = TipState.home(robot)
-    for name in ("strawberry", "blue_mug", "plastic_screw", "rectangular_object"):
+    for name in ("blue_mug", "cylindrical_object", "rectangular_object", "ceramic_mug"):
         obj = load_object(ROOT / "problems" / "grasp" / f"{name}.toml")
         nlp = grasp_nlp(robot, "fingers_120", "enclosure")
         prm = GraspParams(robot, "fingers_120", obj, start)
-        solve_grasp_nlp(nlp, prm)
+        if not solve_grasp_nlp(nlp, prm).feasible:
+            print(f"   {name:<20} (no enclosure with fingers_120 at roll 0: skipped)")
+            continue
         t_ip, sol = median_call(lambda nlp=nlp, prm=prm: solve_grasp_nlp(nlp, prm), 5)
-        f_s, t_s = slsqp(nlp, prm, _initial_guess(nlp, prm))
-        f_g, t_g, _ = grid_search(nlp, prm)
+        f_s, t_s = slsqp(nlp, prm, _initial_guesses(nlp, prm)[0])
+        f_g, t_g, _ = grid_search(nlp, prm, obj)
         print(
             f"   {name:<20}{t_ip * 1e3:>10.1f}{t_s / t_ip:>13.1f}{t_g / t_ip:>12.0f}{sol.objective:>9.3f}"
             f"{f_s:>9.3f}{f_g:>9.3f}"

@@ -10,7 +10,9 @@ sensible bounds, and scores each candidate by the outcomes of every grasp proble
 ``problems/grasp`` (each file's ``expected`` table is the paper's outcome):
 
 1. the number of outcomes met (all, ideally),
-2. then the smallest force margin [N] among the grasps the paper says were retained.
+2. then how many of its grid neighbours meet them too (a point inside the region where
+   every outcome holds, not on its edge, is robust to the solver and to the estimates),
+3. then the smallest force margin [N] among the grasps the paper says were retained.
 
 It prints the table of candidates and writes ``vine_plan/data/fit_estimates.toml`` with
 the chosen values and every outcome's residual (met or not, and its margin); with
@@ -101,9 +103,27 @@ def main(argv=None) -> int:
     print(f"{'thickness_mm':>12}{'standoff_mm':>12}{'pivot_deg':>10}{'met':>6}{'min_margin_n':>14}")
     for r in results:
         print(f"{r['point'][0]:>12g}{r['point'][1]:>12g}{r['point'][2]:>10g}{r['met']:>6}{r['min_margin_n']:>14.3f}")
-    best = max(results, key=lambda r: (r["met"], r["min_margin_n"]))
+    full = {r["point"] for r in results if r["met"] == len(PROBLEMS)}
+    axes = (THICKNESS_MM, STANDOFF_MM, PIVOT_DEG)
+
+    def neighbours(point):
+        idx = [axes[k].index(v) for k, v in enumerate(point)]
+        out = 0
+        for k in range(3):
+            for step in (-1, 1):
+                j = idx[k] + step
+                if 0 <= j < len(axes[k]):
+                    other = list(point)
+                    other[k] = axes[k][j]
+                    out += tuple(other) in full
+        return out
+
+    best = max(results, key=lambda r: (r["met"], neighbours(r["point"]), r["min_margin_n"]))
     h, s0, piv = best["point"]
-    print(f"\nchosen: thickness {h:g} mm, standoff {s0:g} mm, pivot {piv:g} deg: {best['met']}/{len(PROBLEMS)} met")
+    print(
+        f"\nchosen: thickness {h:g} mm, standoff {s0:g} mm, pivot {piv:g} deg: {best['met']}/{len(PROBLEMS)} met, "
+        f"{neighbours(best['point'])} grid neighbours meeting every outcome too"
+    )
     for row in best["rows"]:
         print(f"  {'met ' if row['met'] else 'MISS'} {row['problem']:<20} {row['detail']}")
     import tomli_w
@@ -117,6 +137,7 @@ def main(argv=None) -> int:
         "outcomes_met": best["met"],
         "outcomes": len(PROBLEMS),
         "min_margin_n": round(best["min_margin_n"], 4),
+        "neighbours_meeting_all": neighbours(best["point"]),
         "grid": {
             "thickness_mm": list(THICKNESS_MM),
             "base_standoff_mm": list(STANDOFF_MM),

@@ -17,6 +17,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import per_call_s
 
+from vine_plan.models.contact import FingerGeom
 from vine_plan.models.fingers import finger_of
 from vine_plan.models.grasp import max_enclosable_radius
 from vine_plan.robot import default_robot
@@ -30,20 +31,20 @@ def main() -> None:
     robot = default_robot()
     tool = robot.tools_of("finger_set")[0]
     f = finger_of(robot, tool.name)
-    rt, off = robot.torus_radius_m, tool.anchor_offset_rad
+    fg = FingerGeom.of(f, tool.anchor_offset_rad, robot.torus_radius_m)
     p = np.arange(0, 51, 1.0) * KPA
     t = np.arange(0, 181, 1.0) * DEG
     cells = len(p) * len(t)
 
-    full = per_call_s(lambda: max_enclosable_radius(f, rt, p[:, None], t[None, :], off), 1, 3)
+    full = per_call_s(lambda: max_enclosable_radius(f, fg, p[:, None], t[None, :]), 1, 3)
     pp, tt = np.meshgrid(p, t, indexing="ij")
     idx = np.arange(cells)
     if args.loop_cells:
         idx = np.random.default_rng(0).choice(cells, args.loop_cells, replace=False)
     t0 = time.perf_counter()
-    loop_vals = [float(max_enclosable_radius(f, rt, pp.flat[i], tt.flat[i], off)) for i in idx]
+    loop_vals = [float(max_enclosable_radius(f, fg, pp.flat[i], tt.flat[i])) for i in idx]
     loop = (time.perf_counter() - t0) * cells / len(idx)
-    vec = max_enclosable_radius(f, rt, p[:, None], t[None, :], off).ravel()[idx]
+    vec = max_enclosable_radius(f, fg, p[:, None], t[None, :]).ravel()[idx]
     agree = np.allclose(np.nan_to_num(vec, nan=-1), np.nan_to_num(loop_vals, nan=-1), atol=1e-9)
 
     print(f"finger {f.name}, {cells} cells ({len(p)} pressures x {len(t)} toroid angles)")

@@ -326,15 +326,18 @@ def cmd_grasp(args) -> int:
 
 def _print_grasp(s: dict) -> None:
     print(f"object {s['object']}: candidates")
-    print(f"  {'finger set':<13}{'mode':<11}{'status':<17}{'ms':>7}{'iter':>6}  reason")
+    print(f"  {'finger set':<13}{'mode':<11}{'roll':>5}  {'result':<10}{'ms':>7}{'iter':>6}  reason")
     for c in s["candidates"]:
+        result = "feasible" if c["feasible"] else ("refused" if c["status"] == "optimal" else c["status"])
         print(
-            f"  {c['finger_set']:<13}{c['mode']:<11}{c['status']:<17}{c['solve_time_ms']:>7.1f}"
-            f"{c['iterations'] or 0:>6}  {c['reason']}"
+            f"  {c['finger_set']:<13}{c['mode']:<11}{c['approach_roll_deg']:>5g}  {result:<10}"
+            f"{c['solve_time_ms']:>7.1f}{c['iterations'] or 0:>6}  {c['reason']}"
         )
     print(f"choice: {s['why']}")
     if not s["feasible"]:
         return
+    if s.get("approach_roll_deg"):
+        print(f"  approach roll {s['approach_roll_deg']:g} deg: turn the robot's base about its axis first")
     print(
         f"  toroid angle {s['toroid_deg']:.1f} deg, finger {s['finger_pressure_kpa']:.1f} kPa "
         f"(bending {s['bending_deg']:.1f} deg), body {s['body_pressure_kpa']:.1f} kPa"

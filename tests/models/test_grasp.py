@@ -89,20 +89,16 @@ def test_diameter_at_fixed_pressure_grows_with_toroid_angle_up_to_the_limit():
             assert np.all(np.diff(v) >= -1e-6), (name, P[i] / KPA)
 
 
-def test_best_diameter_grows_with_pressure_while_enclosure_bounds_the_band():
-    """The best diameter over all toroid angles grows with pressure where the enclosure
-    condition sets the band's upper edge (MODEL.md §5): higher pressure keeps enclosure at
-    larger toroid angles, where the aperture is wider."""
+def test_best_diameter_grows_with_pressure_up_to_its_peak():
+    """The best diameter over all toroid angles grows with pressure (paper Fig. 5C: "generally
+    increases with toroid angle and pressure") up to a peak, well above the unpressurized one;
+    past it the fingertip-extraction limit binds and it falls slowly (see the issue 3 note)."""
     for f in DESIGNS:
-        best = []
-        for p in np.arange(0, 51, 2.5) * KPA:
-            b = best_enclosable_radius(f, _fg(f), p)
-            if b.limit != "enclosure":
-                break  # from here the fingertip-extraction limit binds instead (see the note)
-            best.append(b.radius_m)
-        assert len(best) >= 4, f.name
-        assert np.all(np.diff(best) > -1e-4), (f.name, np.round(np.array(best) * 2e3, 2))
-        assert best[-1] > best[0] + 0.005
+        best = [best_enclosable_radius(f, _fg(f), p).radius_m for p in np.arange(0, 51, 2.5) * KPA]
+        k = int(np.nanargmax(best))
+        assert k >= 4, f.name
+        assert np.all(np.diff(best[: k + 1]) > -1e-4), (f.name, np.round(np.array(best) * 2e3, 2))
+        assert best[k] > best[0] + 0.02, f.name
 
 
 def test_best_toroid_angle_rises_with_pressure():
@@ -155,6 +151,7 @@ def test_interdigitation_below_the_smallest_pocket():
                 "length_mm": 100,
                 "axis": [0, 1, 0],
                 "mass_g": 10,
+                "friction": 0.5,
                 "position_mm": [0, 0, 500],
             },
             "c",

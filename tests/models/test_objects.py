@@ -12,7 +12,7 @@ from vine_plan.robot import default_robot
 
 def test_half_widths_follow_the_shape():
     """Sphere: radius in every direction; cylinder: radius across, half-length along its axis."""
-    s = parse_object({"shape": "sphere", "diameter_mm": 50, "mass_g": 21, "position_mm": [0, 0, 500]})
+    s = parse_object({"shape": "sphere", "diameter_mm": 50, "mass_g": 21, "friction": 0.5, "position_mm": [0, 0, 500]})
     assert s.half_width_m([1, 0, 0]) == pytest.approx(0.025)
     c = parse_object(
         {
@@ -21,13 +21,21 @@ def test_half_widths_follow_the_shape():
             "length_mm": 100,
             "axis": [0, 1, 0],
             "mass_g": 10,
+            "friction": 0.5,
             "position_mm": [0, 0, 500],
         }
     )
     assert c.half_width_m([1, 0, 0]) == pytest.approx(0.01)
     assert c.half_width_m([0, 1, 0]) == pytest.approx(0.05)
     b = parse_object(
-        {"shape": "box", "size_mm": [10, 20, 30], "axis": [1, 0, 0], "mass_g": 10, "position_mm": [0, 0, 500]}
+        {
+            "shape": "box",
+            "size_mm": [10, 20, 30],
+            "axis": [1, 0, 0],
+            "mass_g": 10,
+            "friction": 0.5,
+            "position_mm": [0, 0, 500],
+        }
     )
     assert b.half_width_m([1, 0, 0]) == pytest.approx(0.005)
     assert b.main_dimension_m == pytest.approx(0.03)
@@ -44,6 +52,9 @@ def test_half_widths_follow_the_shape():
         ({"position_mm": [0, 0]}, "position_mm = [0, 0]: must be a list of 3 finite numbers"),
         ({"colour": "red"}, "colour = 'red': unknown field"),
         ({"axis": [0, 0, 0]}, "must be a non-zero direction"),
+        ({"com_offset_mm": [0, 0, 45]}, "com_offset_mm = [0.0, 0.0, 45.0]: must lie inside the object"),
+        ({"friction": None}, "friction = None: missing"),
+        ({"approach_roll_deg": 200}, "approach_roll_deg = 200: must be <= 180"),
     ],
 )
 def test_bad_object_fields(change, needle):
@@ -69,10 +80,14 @@ def test_bad_object_fields(change, needle):
 def test_object_inside_the_robot_is_refused():
     """An object whose centre lies within the body at the start is invalid input."""
     r = default_robot()
-    o = parse_object({"shape": "sphere", "diameter_mm": 30, "mass_g": 10, "position_mm": [0, 0, 150]}, "o")
+    o = parse_object(
+        {"shape": "sphere", "diameter_mm": 30, "mass_g": 10, "friction": 0.5, "position_mm": [0, 0, 150]}, "o"
+    )
     with pytest.raises(InvalidInputError, match="inside the robot's body"):
         check_object_outside_robot(o, r, np.array(r.home_tip_m))
-    behind = parse_object({"shape": "sphere", "diameter_mm": 30, "mass_g": 10, "position_mm": [0, 0, -50]}, "o")
+    behind = parse_object(
+        {"shape": "sphere", "diameter_mm": 30, "mass_g": 10, "friction": 0.5, "position_mm": [0, 0, -50]}, "o"
+    )
     with pytest.raises(InvalidInputError, match="in front of the base plane"):
         check_object_outside_robot(behind, r, np.array(r.home_tip_m))
 
@@ -82,7 +97,29 @@ def test_problem_files_load():
     from pathlib import Path
 
     files = sorted(Path("problems/grasp").glob("*.toml"))
-    assert len(files) == 12  # Table S2 (9), stacking, the beach-ball and small-cylinder boundary cases
+    assert len(files) == 14  # Table S2 (9), stacking, beach ball, small cylinder, two of our own
     for f in files:
         o = load_object(f)
         assert "paper" in o.source and o.mass_kg > 0 and math.isfinite(o.friction)
+
+
+def test_a_world_fixed_object_seen_from_a_turned_base_turns_the_other_way():
+    """Rolling the base by +90 deg rotates position, axis and centre-of-mass offset by -90 deg about z."""
+    o = parse_object(
+        {
+            "shape": "cylinder",
+            "diameter_mm": 40,
+            "length_mm": 80,
+            "axis": [0, 1, 0],
+            "mass_g": 50,
+            "friction": 0.5,
+            "com_offset_mm": [0, 10, 0],
+            "position_mm": [30, 0, 500],
+        }
+    )
+    r = o.rolled(math.pi / 2)
+    assert np.allclose(r.axis, [1, 0, 0]) and np.allclose(r.position_m, [0, -0.03, 0.5])
+    assert np.allclose(r.com_offset_m, [0.01, 0, 0]) and o.rolled(0.0) is o
+    robot = default_robot()
+    g = np.asarray(robot.gravity_at_roll(math.pi / 2))
+    assert np.dot(g, r.axis) == pytest.approx(np.dot(robot.gravity_dir, o.axis))  # still upright

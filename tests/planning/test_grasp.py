@@ -112,7 +112,7 @@ def test_feasible_plans_satisfy_every_claim(name):
     segment finish together; counts follow from the kinematics."""
     res = RESULTS[name]
     plan = res.plan
-    assert recheck_grasp(R, res.obj, res.chosen.solution) == []
+    assert recheck_grasp(R, res.chosen.obj, res.chosen.solution) == []
     assert limit_violations(plan, R) == []
     dt = 1.0 / MOTOR_RATE_HZ
     x = plan.motor_travel_mm * 1e-3
@@ -217,7 +217,21 @@ def test_cli_infeasible_grasp_exits_3(capsys):
         ('shape = "cylinder"\nlength_mm = 50\nmass_g = 10\nposition_mm = [0, 0, 500]\n', "diameter_mm = None: missing"),
         ('shape = "sphere"\ndiameter_mm = 40\nmass_g = -1\nposition_mm = [0, 0, 500]\n', "mass_g = -1: must be > 0"),
         ('shape = "sphere"\ndiameter_mm = 40\nmass_g = 10\nfriction = 0\nposition_mm = [0, 0, 500]\n', "friction = 0"),
-        ('shape = "sphere"\ndiameter_mm = 40\nmass_g = 10\nposition_mm = [0, 0, 150]\n', "inside the robot"),
+        (
+            'shape = "sphere"\ndiameter_mm = 40\nmass_g = 10\nfriction = 0.5\nposition_mm = [0, 0, 150]\n',
+            "inside the robot",
+        ),
+        ('shape = "sphere"\ndiameter_mm = 40\nmass_g = 10\nposition_mm = [0, 0, 500]\n', "friction = None: missing"),
+        (
+            'shape = "sphere"\ndiameter_mm = 40\nmass_g = 10\nfriction = 0.5\napproach_roll_deg = 45\n'
+            "position_mm = [0, 0, 500]\n",
+            "allows rolls of 0, 90 deg",
+        ),
+        (
+            'shape = "sphere"\ndiameter_mm = 40\nmass_g = 10\nfriction = 0.5\nmodes = ["pinch"]\n'
+            "position_mm = [0, 0, 500]\n",
+            "modes = ['pinch']",
+        ),
         ('shape = "cone"\ndiameter_mm = 40\nmass_g = 10\nposition_mm = [0, 0, 500]\n', "shape = 'cone'"),
     ],
 )

@@ -6,8 +6,9 @@ for the paper's map object: a long cylinder lying across the finger plane, radiu
 centred on the midline at height y_c (y_c free). Such a cylinder is *enclosed* at a
 configuration (finger pressure, toroid angle) when:
 
-- clearance: it overlaps neither finger (tube of diameter h) nor the torus ring (a
-  cylinder across the fingers rests on the ring under its axis: y_c ≥ r + R_t);
+- seated clear: it rests on the torus ring (a cylinder across the fingers rests on the
+  ring under its axis: y_c = r + R_t, as the planner seats an enclosed object) and
+  overlaps neither finger (tube of diameter h);
 - fingertip height: the thickened fingertips reach at least its centre height (beyond the
   widest section);
 - no extraction: the fingertips' gap is narrower than the object, x_tip − h/2 ≤ r;
@@ -108,7 +109,10 @@ def lowest_clear_center(points, y_top, r, rt, pad):
 
 
 def _clear_at_radius(points, y_top, r, rt, pad):
-    return np.isfinite(lowest_clear_center(points, y_top, r, rt, pad))
+    """Whether the circle fits seated on the torus ring (centre at r + R_t), as the planner seats
+    an enclosed object."""
+    seat = r + rt
+    return np.isclose(lowest_clear_center(points, y_top, r, rt, pad), seat, rtol=0.0, atol=1e-12)
 
 
 def _largest_clear_radius(points, y_top, rt, pad, tol_m: float):
@@ -199,12 +203,10 @@ def max_enclosable_radius_scan(fg: FingerGeom, bending_rad: float, toroid_rad: f
     for r in np.sort(np.asarray(radii_m, float)):
         if r < tip[0] - h2:
             continue
-        y_lo = r + fg.torus_radius_m
-        if y_lo > tip[1] + h2:
+        yc = r + fg.torus_radius_m  # seated on the ring
+        if yc > tip[1] + h2:
             break
-        yc = np.linspace(y_lo, tip[1] + h2, 4001)
-        d = np.sqrt(pts[None, :, 0] ** 2 + (yc[:, None] - pts[None, :, 1]) ** 2).min(axis=1)
-        if np.any(d >= r + h2):
+        if np.sqrt(pts[:, 0] ** 2 + (yc - pts[:, 1]) ** 2).min() >= r + h2:
             best = r
     return best
 

@@ -2,7 +2,8 @@
 
 Shapes: ``cylinder`` (``diameter_mm``, ``length_mm``, ``axis``), ``sphere``
 (``diameter_mm``), ``box`` (``size_mm = [a, b, c]``, ``axis`` = direction of the first
-edge, the second edge ⟂ to it in the plane with the base z axis). Position is the
+edge, the second edge z × axis, normalized (x × axis for an axis near z), the third
+completing a right-handed frame). Position is the
 geometric centre in the robot base frame; the centre of mass may be offset from it.
 
 For grasp geometry the object's cross-section in the finger plane is taken as a circle
@@ -61,6 +62,26 @@ class ObjectSpec:
     """Finger sets the planner may use (None: every finger set of the robot)."""
     approach_roll_rad: float | None = None
     """Roll of the robot's base for this grasp [rad] (None: any roll the robot allows)."""
+
+    def rolled(self, roll_rad: float) -> ObjectSpec:
+        """The same world-fixed object seen from the robot's base turned by ``roll_rad`` about its
+        z axis: every position and direction rotated by −roll_rad about z."""
+        if roll_rad == 0.0:
+            return self
+        c, s = math.cos(roll_rad), math.sin(roll_rad)
+
+        def rot(v):
+            return None if v is None else (c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2])
+
+        from dataclasses import replace
+
+        return replace(
+            self,
+            position_m=rot(self.position_m),
+            axis=rot(self.axis),
+            com_offset_m=rot(self.com_offset_m),
+            place_m=rot(self.place_m),
+        )
 
     @property
     def main_dimension_m(self) -> float:
@@ -156,7 +177,7 @@ def parse_object(d: dict, where: str = "<object>") -> ObjectSpec:
         if min(dims) <= 0:
             raise field_error(where, "size_mm", list(dims), "every edge must be > 0 [mm]")
     mass = _num(d, "mass_g", where, "g")
-    friction = _num(d, "friction", where, "-", default=0.5)
+    friction = _num(d, "friction", where, "-")
     com = _vec(d.get("com_offset_mm", [0, 0, 0]), where, "com_offset_mm")
     pos = _vec(d.get("position_mm"), where, "position_mm")
     axis = _vec(d.get("axis", [0, 1, 0]), where, "axis", unit="-", nonzero=True)
@@ -182,7 +203,7 @@ def parse_object(d: dict, where: str = "<object>") -> ObjectSpec:
         or len(set(sets)) < len(sets)
     ):
         raise field_error(where, "finger_sets", sets, "must be a non-empty list of distinct finger set names")
-    return ObjectSpec(
+    spec = ObjectSpec(
         name=str(name),
         shape=shape,
         dims_m=tuple(v * MM for v in dims),
@@ -199,6 +220,23 @@ def parse_object(d: dict, where: str = "<object>") -> ObjectSpec:
         approach_roll_rad=None if roll is None else math.radians(roll),
         finger_sets=None if sets is None else tuple(sets),
     )
+    _check_com_inside(spec, where)
+    return spec
+
+
+def _check_com_inside(obj: ObjectSpec, where: str) -> None:
+    """A centre of mass outside the solid is a typo, not an object."""
+    from vine_plan.models.shapes import object_shape, sdf
+
+    shape = object_shape(obj, (1.0, 0.0, 0.0), (0.0, 0.0, 1.0))  # finger frame (x, y, w) = base (x, z, -y)
+    x, y, z = obj.com_offset_m
+    if sdf(shape, x, z, -y, 0.0) > 1e-9:
+        raise field_error(
+            where,
+            "com_offset_mm",
+            [round(v / MM, 6) for v in obj.com_offset_m],
+            "must lie inside the object (an offset from its geometric centre) [mm]",
+        )
 
 
 def load_object(path: str | Path) -> ObjectSpec:

@@ -6,8 +6,8 @@ f_i and a torsional moment τ_i n_i, with ‖(f_i − (f_i·n_i) n_i, τ_i / e)�
 (e = (2/3) a, the soft patch's torsion lever), a normal force of at most the contact's
 capacity (zero where the bodies do not touch), and for a finger the moment of f_i about
 its base, in the closing sense, between the active squeeze and the squeeze plus the
-passive pivot's share (the pivots react to the in-plane part of a load: the weight's
-in-plane share, and all of an in-plane disturbance).
+passive pivot's share (the pivots react to the in-plane part of each load case's total
+load).
 
 Load cases: the weight alone (its forces are the ones reported), and the weight plus a
 disturbance λ d for each of seven directions d: ±u, ±n, ±v of the finger frame and the
@@ -141,10 +141,8 @@ def check_contact_forces(
         raise ValueError(f"{len(directions)} directions: expected {len(DIRECTIONS) + 1}")
     dirs = np.zeros((3, 1 + len(directions)))
     dirs[:, 1:] = np.array(directions, float).T
-    w_share = passive_share(weight_n)
-    # the pivots resist the in-plane part of a load: the weight's share, all of an in-plane push
-    shares = [w_share] + [1.0 if abs(dirs[2, j]) < 0.5 else w_share for j in range(1, dirs.shape[1])]
-    caps = np.zeros((N_CONTACTS, dirs.shape[1]))
+    weight_n = np.asarray(weight_n, float)
+    touching = [c.gap_m <= TOUCH_M for c in contacts]
     for i, c in enumerate(contacts):
         n = np.asarray(c.normal, float) / np.linalg.norm(c.normal)
         prm["proj"][i].value = np.eye(3) - np.outer(n, n)
@@ -152,22 +150,41 @@ def check_contact_forces(
         prm["mu_nrm"][i].value = friction * n
         prm["arm"][i].value = _cross(np.asarray(c.point, float) - com)
         prm["tors"][i].value = e * n
-        if c.gap_m <= TOUCH_M:
-            caps[i] = [min(c.normal_capacity(sh), 1e3) for sh in shares]
     for i in range(2):
         c = contacts[i]
         r = np.asarray(c.point, float) - np.asarray(c.base, float)
         prm["row"][i].value = c.sign * np.array([-r[1], r[0], 0.0])
     prm["m_lo"].value = np.array([contacts[i].m_active for i in range(2)])
-    prm["m_hi"].value = np.array([[contacts[i].moment_range(sh)[1] for sh in shares] for i in range(2)])
-    prm["cap"].value = caps
-    prm["weight"].value = np.asarray(weight_n, float)
+    prm["weight"].value = weight_n
     prm["dirs"].value = dirs
-    try:
+
+    def solve(shares):
+        caps = np.zeros((N_CONTACTS, dirs.shape[1]))
+        for i, c in enumerate(contacts):
+            if touching[i]:
+                caps[i] = [min(c.normal_capacity(sh), 1e3) for sh in shares]
+        prm["cap"].value = caps
+        prm["m_hi"].value = np.array([[contacts[i].moment_range(sh)[1] for sh in shares] for i in range(2)])
         prob.solve(solver=cp.CLARABEL)
+        return prob.status in ("optimal", "optimal_inaccurate") and lam.value is not None
+
+    # The pivots resist the in-plane part of a load case's total load (weight plus disturbance),
+    # which depends on the margin itself: two fixed-point passes from a disturbance the size of the
+    # weight, each case at least at the weight's share (so that whether the object is held at all
+    # is decided by the weight alone, as in the NLP).
+    w_share = passive_share(weight_n)
+    guess = float(np.linalg.norm(weight_n)) or 1.0
+    try:
+        for _ in range(2):
+            shares = [w_share] + [
+                max(w_share, passive_share(weight_n + guess * dirs[:, j])) for j in range(1, dirs.shape[1])
+            ]
+            ok = solve(shares)
+            if not ok or float(lam.value) <= 0:
+                break
+            guess = float(lam.value)
     except cp.error.SolverError:
         return ForceCheck(False, 0.0, "solver_error", (time.perf_counter() - t0) * 1e3)
-    ok = prob.status in ("optimal", "optimal_inaccurate") and lam.value is not None
     forces = ()
     if ok:
         forces = tuple((np.asarray(f0.value[:, i]).copy(), float(tau0.value[i]) * e) for i in range(N_CONTACTS))

@@ -52,6 +52,8 @@ class Candidate:
 
     solution: GraspSolution
     """The NLP's answer."""
+    obj: ObjectSpec
+    """The object as the robot sees it at the candidate's approach roll."""
     feasible: bool = False
     """True only when the candidate passed every check: NLP, re-check, forces, sequence."""
     reason: str = ""
@@ -118,7 +120,7 @@ class GraspResult:
                     "binding": list(c.binding),
                 }
             )
-            out.update(grasp_geometry(self.robot, self.obj, c, self.force))
+            out.update(grasp_geometry(self.robot, self.chosen.obj, c, self.force))
             out["duration_s"] = round(self.plan.duration_s, 3)
             out["segments"] = [{"kind": s.kind, "duration_s": s.duration_s} for s in self.plan.segments]
         return out
@@ -224,7 +226,7 @@ def recheck_grasp(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution) -> list
 
 def _evaluate(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, start: TipState, t: dict) -> Candidate:
     """Every check after the NLP: re-check, contact forces, sequence and timing."""
-    cand = Candidate(sol, reason=sol.reason)
+    cand = Candidate(sol, obj, reason=sol.reason)
     if not sol.feasible:
         return cand
     problems = recheck_grasp(robot, obj, sol)
@@ -287,14 +289,15 @@ def plan_grasp(
             )
     sols = []
     for roll in approach_rolls(robot, obj) if rolls is None else rolls:
+        seen = obj.rolled(roll)  # the world-fixed object from the turned base
         for fs in obj.finger_sets or sets:
-            prm = GraspParams(robot, fs, obj, start, roll)
+            prm = GraspParams(robot, fs, seen, start, roll)
             for mode in MODES:
                 if mode in obj.modes:
-                    sols.append(solve_grasp_nlp(grasp_nlp(robot, fs, mode), prm))
+                    sols.append((seen, solve_grasp_nlp(grasp_nlp(robot, fs, mode), prm)))
     t1 = time.perf_counter()
     timings = {"nlp": (t1 - t0) * 1e3}
-    cands = [_evaluate(robot, obj, s, start, timings) for s in sols]
+    cands = [_evaluate(robot, seen, s, start, timings) for seen, s in sols]
     result = GraspResult(robot, obj, cands, timings_ms=timings)
     ok = sorted(
         (c for c in cands if c.feasible), key=lambda c: (-round(c.solution.robustness, 3), c.solution.objective)
@@ -399,7 +402,8 @@ def build_grasp_sequence(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, 
     r = prm.radius_m
     grasp_tip = sol.tip_m
     front = float(np.dot(c, n)) - obj.half_width_m(n) - APPROACH_CLEARANCE_M  # tip front stays short of the object
-    depth = min(float(np.dot(grasp_tip, n)), front) - 0.02
+    shortest = robot.min_length_m + robot.torus_radius_m  # the tip never backs off past the shortest body
+    depth = max(min(float(np.dot(grasp_tip, n)), front) - 0.02, shortest)
     approach_tip = grasp_tip + (depth - float(np.dot(grasp_tip, n))) * n
     b = PlanBuilder(robot, start)
     z_ev = walls_held_zeta(robot, start, approach_tip)  # pure eversion growth carries the tools outward
@@ -436,7 +440,8 @@ def build_grasp_sequence(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, 
     b.move("carry", TipState(carry_tip, sol.zeta_m), note)
     b.hold("release", {channel: 0.0}, f"deflate {sol.finger_set} to release")
     cn = carry_tip / np.linalg.norm(carry_tip)
-    back = carry_tip - (sol.seating_m + max(r, prm.widest.half_depth_m) + RETRACT_EXTRA_M) * cn
+    back_by = sol.seating_m + max(r, prm.widest.half_depth_m) + RETRACT_EXTRA_M
+    back = carry_tip - min(back_by, float(np.dot(carry_tip, cn)) - shortest) * cn
     b.move(
         "retract",
         TipState(back, walls_held_zeta(robot, b.state, back)),

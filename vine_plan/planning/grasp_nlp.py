@@ -600,7 +600,7 @@ class Closing(NamedTuple):
     with_crossing: bool
 
 
-def closing_configurations(fg: FingerGeom, max_bend: float, prm: GraspParams, slack_m: float = 2e-3) -> Closing:
+def closing_configurations(fg: FingerGeom, max_bend: float, prm: GraspParams, slack_m: float = 5e-3) -> Closing:
     """Whether the fingers can close on the object seated on the torus, with and without crossing.
 
     A necessary-condition scan over the coarse map's configurations, with ``slack_m`` on every
@@ -811,6 +811,11 @@ def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams) -> GraspSolution:
             f"no {nlp.mode} grasp with {nlp.finger_set}{_at(prm.roll_rad)}: {nlp.labels[worst]} violated by "
             f"{viol[worst]:.3g} (IPOPT: {stats['return_status']})"
         )
+        if nlp.mode == "enclosure":
+            _, fg = finger_geom(nlp.robot, nlp.finger_set)
+            tight = closing_configurations(fg, float(nlp.ubx[7]), prm, slack_m=1e-3)
+            if tight.with_crossing and not tight.without_crossing:
+                reason = f"the fingers of {nlp.finger_set} interdigitate (they close on it only by crossing): " + reason
         return GraspSolution(status=status, reason=reason, objective=float(sol["f"]), stats=stats, **common)
     active = tuple(
         lab
