@@ -25,7 +25,7 @@ import numpy as np
 from vine_plan.models.kinematics import TipState
 from vine_plan.models.objects import load_object
 from vine_plan.planning.grasp import plan_grasp
-from vine_plan.planning.grasp_nlp import GraspParams, _initial_guesses, bounds, grasp_nlp, solve_grasp_nlp
+from vine_plan.planning.grasp_nlp import GraspParams, Params, _initial_guesses, bounds, grasp_nlp, solve_grasp_nlp
 from vine_plan.robot import default_robot
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -83,7 +83,7 @@ def pressure_objective(nlp, pf_pa: float, pb_pa: float) -> float:
 def grid_search(nlp, prm, obj):
     """Exhaustive grid over the enclosure configuration (the tip and seat are fixed by the
     object), each cell judged by the planner's own re-check and force SOCP, scored by the NLP's
-    objective -10 t + pressure terms (t: the geometric robustness margins, kept only if the
+    objective -10 t + pressure and motion terms (t: the geometric robustness margins, kept only if the
     SOCP holds (1 + t) times the weight, else 0). Branch and bound: cells in order of their
     best possible score, stopping once no later cell can beat the best found."""
     from vine_plan.models.contact import finger_axis
@@ -103,6 +103,8 @@ def grid_search(nlp, prm, obj):
     yc = prm.seat_m
     tip = c - (yc - rt) * n
     w = prm.widest
+    sl = Params.slices()
+    start_tip, start_zeta = prm.vector[sl["start_tip"]], float(prm.vector[sl["start_zeta"]][0])
     t0 = time.perf_counter()
     cells = []
     for th in np.radians(np.arange(60, 181, 3.0)):
@@ -124,8 +126,10 @@ def grid_search(nlp, prm, obj):
             for pf in np.arange(nlp.lbx[4], nlp.ubx[4] + 1e-9, 2.5) * 1e3:
                 if design.bending(pf) < bend:
                     continue
+                zeta = zeta_for_toroid(rt, th) - tool.material_m
+                motion = 0.5 * (float(np.sum((tip - start_tip) ** 2)) + (zeta - start_zeta) ** 2) / 0.1**2
                 for pb in np.arange(max(nlp.lbx[5], 2.5), nlp.ubx[5] + 1e-9, 2.5) * 1e3:
-                    p = pressure_objective(nlp, pf, pb)
+                    p = pressure_objective(nlp, pf, pb) + motion  # the NLP's terms but its force regularization
                     cells.append((p - 10 * t_geo, p, t_geo, th, bend, k / (len(gap) - 1), pf, pb))
     cells.sort()
     best = math.inf
@@ -162,11 +166,18 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--objects", default="", help="comma-separated problem names (default: all)")
+    ap.add_argument("--baselines-only", action="store_true", help="skip section 1")
     args = ap.parse_args()
     robot = default_robot()
     objs = sorted((ROOT / "problems" / "grasp").glob("*.toml"))
     if args.objects:
         objs = [f for f in objs if f.stem in args.objects.split(",")]
+    if not args.baselines_only:
+        pipeline(robot, objs, args.runs)
+    baselines(robot, objs, args.runs)
+
+
+def pipeline(robot, objs, runs) -> None:
     print("1. full pipeline per object (every candidate: NLP, re-check, forces, sequence, timing)")
     print(f"   {'object':<20}{'feasible':>9}{'NLP median ms':>15}{'plan median ms':>16}{'plan worst ms':>15}")
     nlp_all, plan_all = [], []
@@ -174,7 +185,7 @@ def main() -> None:
         obj = load_object(f)
         plan_grasp(robot, obj)  # build and cache the NLPs and maps
         plans, per_nlp = [], []
-        for _ in range(args.runs):
+        for _ in range(runs):
             t0 = time.perf_counter()
             res = plan_grasp(robot, obj)
             plans.append((time.perf_counter() - t0) * 1e3)
@@ -190,6 +201,8 @@ def main() -> None:
         f"plan median {np.median(plan_all):.2f} ms, worst {np.max(plan_all):.2f} ms"
     )
 
+
+def baselines(robot, objs, runs) -> None:
     print("\n2. NLP against baselines on the same model (enclosure candidates that IPOPT solves)")
     print(
         f"   {'object / finger set':<32}{'IPOPT f':>9}{'ms':>7}{'SLSQP f':>9}{'ms':>8}{'grid f':>9}"
@@ -206,7 +219,7 @@ def main() -> None:
             if not sol.feasible:
                 continue
             times = []
-            for _ in range(args.runs):
+            for _ in range(runs):
                 t0 = time.perf_counter()
                 sol = solve_grasp_nlp(nlp, prm)
                 times.append(time.perf_counter() - t0)

@@ -263,7 +263,7 @@ def approach_rolls(robot: RobotSpec, obj: ObjectSpec) -> tuple[float, ...]:
             return (r,)
     allowed = ", ".join(f"{math.degrees(r):g}" for r in robot.rolls_rad)
     raise InvalidInputError(
-        f"{obj.name}: approach_roll_deg = {math.degrees(obj.approach_roll_rad):g}: robot {robot.name!r} "
+        f"{obj.name}: approach_roll_deg = {math.degrees(obj.approach_roll_rad):.10g}: robot {robot.name!r} "
         f"allows rolls of {allowed} deg (mounting.roll_deg)"
     )
 
