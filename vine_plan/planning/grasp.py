@@ -328,9 +328,7 @@ def grasp_geometry(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, force:
     """What the grasp looks like, base frame, mm: the fingers' axes with their thickness, the
     object, the torus and the contacts with the forces that hold the weight, so anyone can
     check non-penetration and equilibrium with their own code."""
-    design, fg = finger_geom(robot, sol.finger_set)
-    tool = robot.tool(sol.finger_set)
-    state = TipState(sol.tip_m, sol.zeta_m)
+    _, fg = finger_geom(robot, sol.finger_set)
     prm, contacts = contact_set(robot, obj, sol)
     u, n, v = prm.frame
     g = np.asarray(sol.tip_m, float) - robot.torus_radius_m * n
@@ -376,7 +374,6 @@ def grasp_geometry(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, force:
                 "gap_mm": round(c.gap_m / MM, 4),
             }
         )
-    del design, tool, state
     return {
         "geometry": {
             "fingers": fingers,
