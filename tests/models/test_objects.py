@@ -123,3 +123,23 @@ def test_a_world_fixed_object_seen_from_a_turned_base_turns_the_other_way():
     robot = default_robot()
     g = np.asarray(robot.gravity_at_roll(math.pi / 2))
     assert np.dot(g, r.axis) == pytest.approx(np.dot(robot.gravity_dir, o.axis))  # still upright
+
+
+def test_a_box_keeps_its_edges_when_seen_from_a_turned_base():
+    """The whole frame turns with the roll, also for an axis near z (where the second edge's
+    convention uses x, which is not invariant under a turn about z)."""
+    b = parse_object(
+        {
+            "shape": "box",
+            "size_mm": [70, 30, 50],
+            "axis": [0, 0, 1],
+            "mass_g": 30,
+            "friction": 0.5,
+            "position_mm": [0, 0, 560],
+        }
+    )
+    r = b.rolled(math.pi / 2)
+    rot = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # base (x, y, z) -> turned frame
+    assert np.allclose(r.frame(), b.frame() @ rot.T)
+    for d in np.eye(3):
+        assert r.half_width_m(rot @ d) == pytest.approx(b.half_width_m(d))

@@ -19,6 +19,13 @@ R = default_robot()
 TOL_MM = 0.5
 EXTRA = {
     "box_across": {"shape": "box", "size_mm": [60, 40, 30], "axis": [1, 0, 0], "mass_g": 40},
+    "box_along_tip_turned": {
+        "shape": "box",
+        "size_mm": [70, 30, 50],
+        "axis": [0, 0, 1],
+        "mass_g": 30,
+        "approach_roll_deg": 90,
+    },
     "short_cylinder_along_tip": {
         "shape": "cylinder",
         "diameter_mm": 50,
@@ -62,7 +69,9 @@ def distance_to_object(obj: dict, p: np.ndarray) -> np.ndarray:
         axial = np.abs(t) - obj["length_mm"] / 2
         out = np.hypot(np.maximum(radial, 0), np.maximum(axial, 0))
         return out + np.minimum(np.maximum(radial, axial), 0)
-    local = np.abs(q @ _box_frame(obj["axis"]).T) - np.asarray(obj["size_mm"]) / 2
+    frame = np.asarray(obj["edges"]) if "edges" in obj else _box_frame(obj["axis"])
+    assert np.allclose(frame[0], obj["axis"], atol=1e-6)
+    local = np.abs(q @ frame.T) - np.asarray(obj["size_mm"]) / 2
     return np.linalg.norm(np.maximum(local, 0), axis=1) + np.minimum(local.max(axis=1), 0)
 
 

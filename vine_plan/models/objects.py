@@ -62,6 +62,9 @@ class ObjectSpec:
     """Finger sets the planner may use (None: every finger set of the robot)."""
     approach_roll_rad: float | None = None
     """Roll of the robot's base for this grasp [rad] (None: any roll the robot allows)."""
+    axes: tuple[tuple[float, float, float], ...] | None = None
+    """The object's frame e1, e2, e3 as rows, base frame (None: from ``axis`` by the file
+    format's convention; set when the object is seen from a turned base)."""
 
     def rolled(self, roll_rad: float) -> ObjectSpec:
         """The same world-fixed object seen from the robot's base turned by ``roll_rad`` about its
@@ -79,6 +82,7 @@ class ObjectSpec:
             self,
             position_m=rot(self.position_m),
             axis=rot(self.axis),
+            axes=tuple(rot(tuple(float(x) for x in row)) for row in self.frame()),
             com_offset_m=rot(self.com_offset_m),
             place_m=rot(self.place_m),
         )
@@ -99,6 +103,8 @@ class ObjectSpec:
 
     def frame(self) -> np.ndarray:
         """Object axes e1 (cylinder axis or first box edge), e2, e3 as rows, base frame."""
+        if self.axes is not None:
+            return np.asarray(self.axes, float)
         a = np.asarray(self.axis, float)
         ref = np.array([0.0, 0.0, 1.0]) if abs(a[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
         b = np.cross(ref, a)

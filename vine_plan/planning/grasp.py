@@ -355,6 +355,8 @@ def grasp_geometry(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, force:
     }
     if obj.shape == "box":
         geo_obj["size_mm"] = [round(d / MM, 4) for d in obj.dims_m]
+        # the edges as rows: at an approach roll the frame is the turned one, not the file convention's
+        geo_obj["edges"] = np.round(obj.frame(), 9).tolist()
     else:
         geo_obj["diameter_mm"] = round(obj.dims_m[0] / MM, 4)
         if obj.shape == "cylinder":
