@@ -22,6 +22,7 @@ along v = u × n_E (out of the finger plane); origin at the distal-plane centre 
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -130,9 +131,10 @@ class Widest(NamedTuple):
     """Half the section's extent along the tip direction [m]."""
 
 
+@lru_cache(maxsize=256)
 def widest_section(shape: ShapeParams, n: int = 721) -> Widest:
     """The widest part of the object's central section in the finger plane (w = 0), by
-    ray casting the exact SDF (bisection along each of ``n`` directions)."""
+    ray casting the exact SDF (bisection along each of ``n`` directions); cached per shape."""
     ang = np.linspace(0.0, 2 * math.pi, n)
     dx, dy = np.cos(ang), np.sin(ang)
     lo, hi = np.zeros(n), np.full(n, 10.0)

@@ -556,13 +556,18 @@ class GraspParams:
 
     def seat_floor(self, rt: float, gap: float = 0.0) -> float:
         """Lowest centre height at which the object clears the torus ring by ``gap`` [m]."""
-        ring = ring_points(rt, 72)
-        lo, hi = 0.0, 2.0
-        for _ in range(50):
-            mid = 0.5 * (lo + hi)
-            ok = np.min(sdf(self.shape, ring[:, 0], ring[:, 1], ring[:, 2], mid)) >= rt + gap
-            lo, hi = (lo, mid) if ok else (mid, hi)
-        return hi
+        return _seat_floor(self.shape, rt, gap)
+
+
+@lru_cache(maxsize=256)
+def _seat_floor(shape: ShapeParams, rt: float, gap: float) -> float:
+    ring = ring_points(rt, 72)
+    lo, hi = 0.0, 2.0
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        ok = np.min(sdf(shape, ring[:, 0], ring[:, 1], ring[:, 2], mid)) >= rt + gap
+        lo, hi = (lo, mid) if ok else (mid, hi)
+    return hi
 
 
 @lru_cache(maxsize=16)
