@@ -1,3 +1,9 @@
+import os
+import tempfile
+
+# One fresh disk cache for the whole run (and the CLI processes it starts), never the user's.
+os.environ.setdefault("VINE_PLAN_CACHE_DIR", tempfile.mkdtemp(prefix="vine_plan_test_cache_"))
+
 import numpy as np
 import pytest
 from hypothesis import strategies as st

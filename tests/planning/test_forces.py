@@ -1,4 +1,4 @@
-"""The contact-force SOCP (cvxpy + Clarabel) on the contact model's contacts."""
+"""The contact-force SOCP (Clarabel) on the contact model's contacts, against its cvxpy statement."""
 
 import numpy as np
 import pytest
@@ -89,3 +89,197 @@ def test_the_torus_pushes_only_where_the_object_touches_it():
     w = [0.0, -3.0, 0.0]
     assert _check([*fingers, *_ring(gap=0.0)], w).holds_weight
     assert not _check([*fingers, *_ring(gap=2e-3)], w).holds_weight
+
+
+def _agree(contacts, com, weight, mu, directions=None):
+    kw = {} if directions is None else {"directions": directions}
+    a = check_contact_forces(contacts, com, np.asarray(weight, float), mu, R_PATCH, **kw)
+    b = _cvxpy_reference(contacts, com, np.asarray(weight, float), mu, R_PATCH, **kw)
+    assert a.holds_weight == b.holds_weight
+    assert a.margin_n == pytest.approx(b.margin_n, rel=1e-4, abs=1e-5)
+    return a
+
+
+@pytest.mark.parametrize(
+    "fingers, weight",
+    [
+        ((_finger(1, 2.0, 0.1), _finger(-1, 2.0, 0.1)), [0, 0, -0.5]),
+        ((_finger(1, 2.0, 0.1), _finger(-1, 2.0, 0.1)), [0, 0, -2.1]),
+        ((_finger(1, 0.5, 0.3), _finger(-1, 0.5, 0.3)), [1.5, 0, 0]),
+        ((_finger(1, 0.2), _finger(-1, 0.2)), [0, -3.0, 0]),
+    ],
+)
+def test_the_direct_conic_form_agrees_with_the_cvxpy_statement(fingers, weight):
+    _agree([*fingers, *_ring(gap=0.0)], np.array([0.0, 0.1, 0.0]), weight, 0.5)
+
+
+def test_real_grasps_agree_with_the_cvxpy_statement_including_pull_out():
+    """The contacts of planned grasps (Table S2 objects): margin and pull-out force as cvxpy has them."""
+    from vine_plan.models.objects import load_object
+    from vine_plan.planning.grasp import contact_set, plan_grasp
+    from vine_plan.robot import default_robot
+
+    robot = default_robot()
+    for name in ("strawberry", "ceramic_mug", "rectangular_object"):
+        obj = load_object(f"problems/grasp/{name}.toml")
+        res = plan_grasp(robot, obj)
+        sol = res.chosen.solution
+        prm, contacts = contact_set(robot, res.chosen.obj, sol)
+        com = np.array([0.0, sol.seating_m, 0.0]) + prm.com_m
+        _agree(contacts, com, prm.weight_n, obj.friction)
+        _agree(contacts, com, np.zeros(3), obj.friction, (PULL_OUT,) * 7)
+
+
+# ---- the reference: the same SOCP stated in cvxpy ----------------------------------------
+
+import time  # noqa: E402
+from collections import namedtuple  # noqa: E402
+from functools import lru_cache  # noqa: E402
+
+from vine_plan.models.contact import TOUCH_M, passive_share, torsion_lever  # noqa: E402
+from vine_plan.planning.forces import DIRECTIONS, N_CONTACTS, PULL_OUT, _cross  # noqa: E402
+
+_Ref = namedtuple("_Ref", "holds_weight margin_n status solve_time_ms forces", defaults=((),))
+
+
+@lru_cache(maxsize=1)
+def _problem():
+    import cvxpy as cp
+
+    k = N_CONTACTS
+    proj = [cp.Parameter((3, 3), name=f"P{i}") for i in range(k)]
+    nrm = [cp.Parameter(3, name=f"n{i}") for i in range(k)]
+    mu_nrm = [cp.Parameter(3, name=f"mun{i}") for i in range(k)]
+    arm = [cp.Parameter((3, 3), name=f"C{i}") for i in range(k)]
+    tors = [cp.Parameter(3, name=f"en{i}") for i in range(k)]
+    row = [cp.Parameter(3, name=f"m{i}") for i in range(2)]
+    cases = 1 + len(DIRECTIONS) + 1
+    m_lo = cp.Parameter(2, name="m_lo")
+    m_hi = cp.Parameter((2, cases), name="m_hi")
+    cap = cp.Parameter((k, cases), nonneg=True, name="cap")
+    weight = cp.Parameter(3, name="weight")
+    dirs = cp.Parameter((3, cases), name="dirs")
+    lam = cp.Variable(nonneg=True, name="lam")
+    cons = [lam <= 100.0]
+    first = None
+    for j in range(cases):
+        f = cp.Variable((3, k), name=f"f{j}")
+        tau = cp.Variable(k, name=f"tau{j}")
+        if j == 0:
+            first = (f, tau)
+        load = lam * dirs[:, j] if j > 0 else 0.0
+        cons.append(cp.sum(f, axis=1) + weight + load == 0)
+        cons.append(sum(arm[i] @ f[:, i] + tau[i] * tors[i] for i in range(k)) == 0)
+        for i in range(k):
+            normal = nrm[i] @ f[:, i]
+            cone = cp.SOC(mu_nrm[i] @ f[:, i], cp.hstack([proj[i] @ f[:, i], tau[i]]))
+            cons += [cone, normal <= cap[i, j]]
+        for i in range(2):
+            cons += [row[i] @ f[:, i] >= m_lo[i], row[i] @ f[:, i] <= m_hi[i, j]]
+    f0, _ = first
+    objective = cp.Maximize(lam - 1e-3 * cp.sum(cp.abs(f0)))
+    prob = cp.Problem(objective, cons)
+    params = {
+        "proj": proj,
+        "nrm": nrm,
+        "arm": arm,
+        "tors": tors,
+        "row": row,
+        "m_lo": m_lo,
+        "m_hi": m_hi,
+        "cap": cap,
+        "mu_nrm": mu_nrm,
+        "weight": weight,
+        "dirs": dirs,
+    }
+    return prob, params, lam, first
+
+
+def _cvxpy_reference(
+    contacts: list[Contact],
+    com: np.ndarray,
+    weight_n: np.ndarray,
+    friction: float,
+    patch_radius_m: float,
+    directions: tuple[tuple[float, float, float], ...] = (*DIRECTIONS, PULL_OUT),
+) -> _Ref:
+    """Largest extra load the contacts hold in every one of ``directions`` (SOCP, Clarabel).
+
+    The statement of the SOCP in cvxpy, as it shipped before issue 15: the reference the
+    direct Clarabel form is checked against."""
+    import cvxpy as cp
+
+    t0 = time.perf_counter()
+    if len(contacts) != N_CONTACTS:
+        raise ValueError(f"{len(contacts)} contacts: expected the two fingers and {RING_SAMPLES} ring samples")
+    prob, prm, lam, (f0, tau0) = _problem()
+    e = torsion_lever(patch_radius_m)
+    com = np.asarray(com, float)
+    if len(directions) != len(DIRECTIONS) + 1:
+        raise ValueError(f"{len(directions)} directions: expected {len(DIRECTIONS) + 1}")
+    dirs = np.zeros((3, 1 + len(directions)))
+    dirs[:, 1:] = np.array(directions, float).T
+    weight_n = np.asarray(weight_n, float)
+    touching = [c.gap_m <= TOUCH_M for c in contacts]
+    for i, c in enumerate(contacts):
+        n = np.asarray(c.normal, float) / np.linalg.norm(c.normal)
+        prm["proj"][i].value = np.eye(3) - np.outer(n, n)
+        prm["nrm"][i].value = n
+        prm["mu_nrm"][i].value = friction * n
+        prm["arm"][i].value = _cross(np.asarray(c.point, float) - com)
+        prm["tors"][i].value = e * n
+    for i in range(2):
+        c = contacts[i]
+        r = np.asarray(c.point, float) - np.asarray(c.base, float)
+        prm["row"][i].value = c.sign * np.array([-r[1], r[0], 0.0])
+    prm["m_lo"].value = np.array([contacts[i].m_active for i in range(2)])
+    prm["weight"].value = weight_n
+    prm["dirs"].value = dirs
+
+    def solve(shares):
+        caps = np.zeros((N_CONTACTS, dirs.shape[1]))
+        for i, c in enumerate(contacts):
+            if touching[i]:
+                caps[i] = [min(c.normal_capacity(sh), 1e3) for sh in shares]
+        prm["cap"].value = caps
+        prm["m_hi"].value = np.array([[contacts[i].moment_range(sh)[1] for sh in shares] for i in range(2)])
+        prob.solve(solver=cp.CLARABEL)
+        return prob.status in ("optimal", "optimal_inaccurate") and lam.value is not None
+
+    # The pivots resist the in-plane part of a load case's total load (weight plus disturbance),
+    # which depends on the margin itself: two fixed-point passes from a disturbance the size of the
+    # weight, each case at least at the weight's share (so that whether the object is held at all
+    # is decided by the weight alone, as in the NLP).
+    w_share = passive_share(weight_n)
+    guess = float(np.linalg.norm(weight_n)) or 1.0
+    try:
+        for _ in range(2):
+            shares = [w_share] + [
+                max(w_share, passive_share(weight_n + guess * dirs[:, j])) for j in range(1, dirs.shape[1])
+            ]
+            ok = solve(shares)
+            if not ok or float(lam.value) <= 0:
+                break
+            guess = float(lam.value)
+    except cp.error.SolverError:
+        return _Ref(False, 0.0, "solver_error", (time.perf_counter() - t0) * 1e3)
+    forces = ()
+    if ok:
+        forces = tuple((np.asarray(f0.value[:, i]).copy(), float(tau0.value[i]) * e) for i in range(N_CONTACTS))
+    margin = float(lam.value) if ok else 0.0
+    return _Ref(ok, margin, prob.status, (time.perf_counter() - t0) * 1e3, forces)
+
+
+def test_the_sparse_form_handed_to_clarabel_is_scipys_canonical_csc():
+    from scipy.sparse import csc_matrix
+
+    from vine_plan.planning.forces import _Csc
+
+    rng = np.random.default_rng(3)
+    dense = rng.normal(size=(40, 25)) * (rng.random((40, 25)) < 0.2)
+    dense[:, 7] = 0.0  # an empty column
+    ours, ref = _Csc.of(dense), csc_matrix(dense)
+    ref.sort_indices()
+    assert ours.shape == ref.shape and ours.nnz == ref.nnz
+    assert np.array_equal(ours.indptr, ref.indptr) and np.array_equal(ours.indices, ref.indices)
+    assert np.array_equal(ours.data, ref.data)

@@ -82,6 +82,40 @@ def robot_show(args) -> Result:
     return _robot(args).to_dict(), 0
 
 
+def cache_info(args) -> Result:
+    """The cache's path, entries and sizes."""
+    from vine_plan import cache
+
+    return cache.info(), 0
+
+
+def cache_clear(args) -> Result:
+    """Remove every cache entry."""
+    from vine_plan import cache
+
+    return cache.clear(), 0
+
+
+def cache_fill(args) -> Result:
+    """Build every grasp solver and coarse map of a robot into the cache."""
+    import time
+
+    from vine_plan import cache
+    from vine_plan.planning.grasp_nlp import warm_up
+
+    robot = _robot(args)
+    t0 = time.perf_counter()
+    built = warm_up(robot)
+    return {
+        "robot": robot.name,
+        "hash": robot.hash,
+        "path": cache.info()["path"],
+        "enabled": cache.enabled(),
+        "solvers": built,
+        "wall_s": round(time.perf_counter() - t0, 3),
+    }, 0
+
+
 def robot_check(args) -> Result:
     """Validate a robot file."""
     from vine_plan.robot import load_robot

@@ -199,6 +199,12 @@ def build_parser() -> argparse.ArgumentParser:
     bt = add(sub, "batch", "batch", "plan many problem files on a local pool or on Ray", "robot", "engine", "json")
     bt.add_argument("path", help="folder, glob or file")
 
+    ca = sub.add_parser("cache", help="the on-disk cache of built solvers, maps and curves")
+    casub = ca.add_subparsers(dest="cache_command", required=True, parser_class=Parser)
+    add(casub, "info", "cache_info", "where the cache is, its entries and their sizes", "json")
+    add(casub, "clear", "cache_clear", "remove every entry", "json")
+    add(casub, "fill", "cache_fill", "build a robot's grasp solvers and maps into the cache now", "robot", "json")
+
     cal = sub.add_parser("calibrate", help="calibrate models from measurements")
     csub = cal.add_subparsers(dest="calibrate_command", required=True, parser_class=Parser)
     cf = add(csub, "finger", "calibrate_finger", "fit a monotone finger model to measured samples", "json")

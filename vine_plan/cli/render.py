@@ -64,6 +64,30 @@ def robot_show(d: dict) -> list[str]:
     return out
 
 
+def _size(n: int) -> str:
+    return f"{n / 1e6:.1f} MB" if n >= 1e5 else f"{n / 1e3:.1f} kB"
+
+
+def cache_info(d: dict) -> list[str]:
+    """Where the cache is, and every entry with its size."""
+    lines = [f"cache: {d['path']} ({'enabled' if d['enabled'] else 'disabled by VINE_PLAN_CACHE'})"]
+    lines.append(f"{len(d['entries'])} entries, {_size(d['total_bytes'])} (this version: {d['version']})")
+    for e in d["entries"]:
+        lines.append(f"  {_size(e['bytes']):>9}  {e['file']}{'  (stale: another version)' if e['stale'] else ''}")
+    return lines
+
+
+def cache_clear(d: dict) -> list[str]:
+    """What was removed."""
+    return [f"removed {d['removed']} entries ({_size(d['bytes'])}) from {d['path']}"]
+
+
+def cache_fill(d: dict) -> list[str]:
+    """Which solvers are ready, and where."""
+    where = d["path"] if d["enabled"] else "memory only (VINE_PLAN_CACHE is off)"
+    return [f"robot {d['robot']} ({d['hash']}): {', '.join(d['solvers'])} ready in {d['wall_s']:.2f} s -> {where}"]
+
+
 def robot_check(d: dict) -> list[str]:
     """Text for ``robot check``."""
     return [f"{d['file']}: valid robot description {d['name']!r} (hash {d['hash']})"]

@@ -43,7 +43,15 @@ class Cubic(NamedTuple):
 
     @classmethod
     def pchip(cls, x, y) -> Cubic:
-        """The monotone PCHIP interpolant of samples (scipy's slopes)."""
+        """The monotone PCHIP interpolant of samples (scipy's slopes; kept in the disk cache, so
+        that loading a robot does not import scipy.interpolate)."""
+        from vine_plan import cache
+
+        xs, ys = tuple(float(v) for v in x), tuple(float(v) for v in y)
+        return cache.cached("curve", cache.digest("pchip", xs, ys), lambda: cls._pchip(xs, ys))
+
+    @classmethod
+    def _pchip(cls, x, y) -> Cubic:
         from scipy.interpolate import PchipInterpolator
 
         pp = PchipInterpolator(np.asarray(x, float), np.asarray(y, float))

@@ -90,7 +90,6 @@ class GraspNLP:
     robot: RobotSpec
     finger_set: str
     mode: str
-    solver: object
     variables: VectorLayout
     """The decision variables by name (:func:`variables`)."""
     params: VectorLayout
@@ -100,8 +99,29 @@ class GraspNLP:
     ubg: np.ndarray
     lbx: np.ndarray
     ubx: np.ndarray
-    g_fn: object
-    """CasADi function (x, p) -> the constraint values, in the order of ``labels``."""
+    functions: tuple[object, object] | None = None
+    """The IPOPT solver and the constraint function, once built or deserialized."""
+    serialized: tuple[str, str] | None = None
+    """Their CasADi serialization, from the disk cache, deserialized on first use (a candidate
+    its precheck refuses never pays for it)."""
+
+    def _functions(self) -> tuple[object, object]:
+        if self.functions is None:
+            import casadi as ca
+
+            self.functions = tuple(ca.Function.deserialize(b) for b in self.serialized)
+            self.serialized = None
+        return self.functions
+
+    @property
+    def solver(self):
+        """The CasADi IPOPT solver: (x0, p, lbx, ubx, lbg, ubg) -> x, f, g."""
+        return self._functions()[0]
+
+    @property
+    def g_fn(self):
+        """CasADi function (x, p) -> the constraint values, in the order of ``labels``."""
+        return self._functions()[1]
 
     @property
     def x_names(self) -> tuple[str, ...]:
@@ -117,6 +137,20 @@ class GraspNLP:
         return float(self.ubx[self.variables.index(name)])
 
 
+IPOPT_OPTIONS = {
+    "ipopt.print_level": 0,
+    "print_time": False,
+    "ipopt.sb": "yes",
+    "ipopt.tol": 1e-6,
+    "ipopt.max_iter": 300,
+    "ipopt.mu_strategy": "adaptive",
+    "ipopt.acceptable_tol": 1e-6,
+    "ipopt.mumps_permuting_scaling": 0,
+    "ipopt.mumps_scaling": 0,
+}
+"""The solver options of every grasp NLP (part of the cache key)."""
+
+
 def build_grasp_nlp(robot: RobotSpec, finger_set: str, mode: str, ipopt: dict | None = None) -> GraspNLP:
     """Build the NLP for one finger set and mode (inspectable; solve with :func:`solve_grasp_nlp`);
     ``ipopt`` overrides IPOPT options."""
@@ -125,17 +159,7 @@ def build_grasp_nlp(robot: RobotSpec, finger_set: str, mode: str, ipopt: dict | 
     form = formulate_grasp(robot, finger_set, mode)
     rows = form.constraints
     gexpr = ca.cse(ca.vertcat(*[ex for _, ex, _, _ in rows]))  # the models share many subexpressions
-    opts = {
-        "ipopt.print_level": 0,
-        "print_time": False,
-        "ipopt.sb": "yes",
-        "ipopt.tol": 1e-6,
-        "ipopt.max_iter": 300,
-        "ipopt.mu_strategy": "adaptive",
-        "ipopt.acceptable_tol": 1e-6,
-        "ipopt.mumps_permuting_scaling": 0,
-        "ipopt.mumps_scaling": 0,
-    }
+    opts = dict(IPOPT_OPTIONS)
     opts.update({f"ipopt.{k}": val for k, val in (ipopt or {}).items()})
     nlp = {"x": form.x, "p": form.p, "f": form.objective, "g": gexpr}
     solver = ca.nlpsol(f"grasp_{finger_set}_{mode}", "ipopt", nlp, opts)
@@ -143,7 +167,6 @@ def build_grasp_nlp(robot: RobotSpec, finger_set: str, mode: str, ipopt: dict | 
         robot=robot,
         finger_set=finger_set,
         mode=mode,
-        solver=solver,
         variables=form.variables,
         params=PARAMS,
         labels=[lab for lab, *_ in rows],
@@ -151,19 +174,99 @@ def build_grasp_nlp(robot: RobotSpec, finger_set: str, mode: str, ipopt: dict | 
         ubg=np.array([hi for *_, hi in rows]),
         lbx=form.lbx,
         ubx=form.ubx,
-        g_fn=ca.Function("g", [form.x, form.p], [gexpr]),
+        functions=(solver, ca.Function("g", [form.x, form.p], [gexpr])),
     )
+
+
+def _record(nlp: GraspNLP) -> dict:
+    """A built NLP as plain data for the disk cache (the CasADi functions serialized)."""
+    return {
+        "blocks": nlp.variables.blocks,
+        "params": nlp.params.blocks,
+        "labels": list(nlp.labels),
+        "bounds": (nlp.lbg, nlp.ubg, nlp.lbx, nlp.ubx),
+        "solver": nlp.solver.serialize(),
+        "g": nlp.g_fn.serialize(),
+    }
+
+
+def _from_record(robot: RobotSpec, finger_set: str, mode: str, rec: dict) -> GraspNLP:
+    if tuple(rec["params"]) != PARAMS.blocks:
+        raise ValueError("the cached NLP has another parameter layout")
+    lbg, ubg, lbx, ubx = rec["bounds"]
+    return GraspNLP(
+        robot=robot,
+        finger_set=finger_set,
+        mode=mode,
+        variables=VectorLayout(rec["blocks"]),
+        params=PARAMS,
+        labels=list(rec["labels"]),
+        lbg=lbg,
+        ubg=ubg,
+        lbx=lbx,
+        ubx=ubx,
+        serialized=(rec["solver"], rec["g"]),
+    )
+
+
+def nlp_cache_key(finger_set: str, mode: str) -> str:
+    """The disk-cache key of one NLP of a robot (the robot hash is the entry's folder): the
+    candidate, the solver options and the CasADi version that serialized it."""
+    import casadi as ca
+
+    from vine_plan import cache
+
+    return f"{finger_set}-{mode}-" + cache.digest(ca.__version__, sorted(IPOPT_OPTIONS.items()), PARAMS.blocks)
 
 
 _CACHE: dict[tuple[str, str, str], GraspNLP] = {}
 
 
 def grasp_nlp(robot: RobotSpec, finger_set: str, mode: str) -> GraspNLP:
-    """The built NLP for (robot, finger set, mode), built on first use and reused."""
+    """The built NLP for (robot, finger set, mode): from memory, else from the disk cache
+    (:mod:`vine_plan.cache`), else built and kept in both. A deserialized solver computes
+    bit for bit what the one it was saved from computes."""
     key = (robot.hash, finger_set, mode)
     if key not in _CACHE:
-        _CACHE[key] = build_grasp_nlp(robot, finger_set, mode)
+        _CACHE[key] = _load_or_build(robot, finger_set, mode)
     return _CACHE[key]
+
+
+def _load_or_build(robot: RobotSpec, finger_set: str, mode: str) -> GraspNLP:
+    from vine_plan import cache
+
+    built: list[GraspNLP] = []
+
+    def build() -> dict:
+        built.append(build_grasp_nlp(robot, finger_set, mode))
+        return _record(built[0])
+
+    key = nlp_cache_key(finger_set, mode)
+    for _ in range(2):
+        rec = cache.cached("nlp", key, build, scope=robot.hash)
+        if built:
+            return built[0]
+        try:
+            return _from_record(robot, finger_set, mode, rec)
+        except Exception:  # noqa: BLE001 - an entry that does not load is removed and rebuilt
+            cache.entry_path("nlp", key, robot.hash).unlink(missing_ok=True)
+    return build_grasp_nlp(robot, finger_set, mode)
+
+
+def warm_up(robot: RobotSpec) -> list[str]:
+    """Load or build every grasp NLP and coarse map of ``robot`` (what a worker does before its
+    first problem); the candidates made ready, as ``set/mode``."""
+    from vine_plan.planning.grasp_constraints import MODES
+    from vine_plan.planning.grasp_seed import largest_enclosable_radius
+
+    ready = []
+    for tool in robot.tools_of("finger_set"):
+        for mode in MODES:
+            nlp = grasp_nlp(robot, tool.name, mode)
+            _, fg = finger_geom(robot, tool.name)
+            largest_enclosable_radius(fg, nlp.upper("bend"))
+            ready.append(f"{tool.name}/{mode}")
+    return ready
 
 
 def _at(roll_rad: float) -> str:

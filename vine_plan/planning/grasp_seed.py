@@ -41,6 +41,8 @@ from vine_plan.units import KPA
 
 SEEDS = 3
 """Map cells tried as starting points, best first, until one converges."""
+MAP_ROWS = 36
+"""Bendings of the coarse map, from straight to the largest."""
 
 
 class GraspProblem(Protocol):
@@ -65,8 +67,14 @@ class GraspProblem(Protocol):
 @lru_cache(maxsize=16)
 def _coarse_maps(fg: FingerGeom, max_bend: float):
     """Per mounted design: a coarse grid over (bending, toroid) of the largest enclosable
-    cylinder and the fingertip position and heading."""
-    b = np.linspace(0.0, max_bend, 36)
+    cylinder and the fingertip position and heading (kept in the disk cache)."""
+    from vine_plan import cache
+
+    return cache.cached("maps", cache.digest("coarse", fg, max_bend), lambda: _build_coarse_maps(fg, max_bend))
+
+
+def _build_coarse_maps(fg: FingerGeom, max_bend: float):
+    b = np.linspace(0.0, max_bend, MAP_ROWS)
     th = np.arange(0.0, math.pi + 1e-9, math.radians(2.0))
     radius = max_enclosable_radius_at_bending(fg, b[:, None], th[None, :])
     c = pair_config(fg, b[:, None], th[None, :])
@@ -77,7 +85,14 @@ def _coarse_maps(fg: FingerGeom, max_bend: float):
 @lru_cache(maxsize=16)
 def largest_enclosable_radius(fg: FingerGeom, max_bend: float) -> tuple[float, float, float]:
     """(radius [m], bending [rad], toroid [rad]) of the largest cylinder across the fingers the
-    mounted design encloses at any bending up to ``max_bend`` (the maps' answer, refined)."""
+    mounted design encloses at any bending up to ``max_bend`` (the maps' answer, refined; kept
+    in the disk cache)."""
+    from vine_plan import cache
+
+    return cache.cached("maps", cache.digest("largest", fg, max_bend), lambda: _refine_largest_radius(fg, max_bend))
+
+
+def _refine_largest_radius(fg: FingerGeom, max_bend: float) -> tuple[float, float, float]:
     b, th, radius, *_ = _coarse_maps(fg, max_bend)
     if np.all(np.isnan(radius)):
         return 0.0, math.nan, math.nan
@@ -87,6 +102,20 @@ def largest_enclosable_radius(fg: FingerGeom, max_bend: float) -> tuple[float, f
     fine = max_enclosable_radius_at_bending(fg, bb[:, None], tt[None, :])
     k, m = np.unravel_index(int(np.nanargmax(fine)), fine.shape)
     return float(fine[k, m]), float(bb[k]), float(tt[m])
+
+
+@lru_cache(maxsize=16)
+def _seed_pressures(design, max_bend: float) -> tuple[float, ...]:
+    """Per row of the coarse map, the pressure [Pa] a seed there starts at: the one that bends
+    the fingers 10 % and 0.05 rad past the row's bending (kept in the disk cache: the inverse
+    is a root find, and scipy.optimize costs a cold plan 0.3 s to import)."""
+    from vine_plan import cache
+
+    def build():
+        b = np.linspace(0.0, max_bend, MAP_ROWS)  # the coarse map's rows
+        return tuple(float(design.pressure_for_bending(min(v * 1.1 + 0.05, max_bend))) for v in b)
+
+    return cache.cached("seeds", cache.digest("seed pressures", design.bending_curve, max_bend), build)
 
 
 class Closing(NamedTuple):
@@ -229,7 +258,7 @@ def initial_guesses(nlp: GraspProblem, prm: GraspParams, k: int = SEEDS) -> list
             frac = float(np.clip(np.argmin(d) / (len(d) - 1), 0.1, 1.0))
         else:
             yc, frac = max(float(ty[i, j]), floor), 1.0
-        p_need = design.pressure_for_bending(min(bend * 1.1 + 0.05, max_bend))
+        p_need = _seed_pressures(design, max_bend)[i]
         pf = min(max(p_need / KPA, nlp.lower("p_finger_kpa")), nlp.upper("p_finger_kpa"))
         tip = c - (yc - rt) * n
         seed = {

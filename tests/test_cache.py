@@ -1,0 +1,163 @@
+"""The disk cache (issue 15): same results with and without it, corrupt entries rebuilt,
+atomic writes, and the ``cache`` commands."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from vine_plan import cache
+
+ROOT = Path(__file__).resolve().parent.parent
+OBJECT = str(ROOT / "problems/grasp/strawberry.toml")  # four candidates: every solver is used
+
+
+def _cli(*args, cache_dir: Path | None, enabled: bool = True) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    env["VINE_PLAN_CACHE"] = "on" if enabled else "off"
+    if cache_dir is not None:
+        env["VINE_PLAN_CACHE_DIR"] = str(cache_dir)
+    return subprocess.run(
+        [sys.executable, "-m", "vine_plan.cli", *args], capture_output=True, text=True, env=env, timeout=600
+    )
+
+
+def _plan_without_timings(path: Path) -> dict:
+    d = json.loads(path.read_text())
+    for k in ("timings_ms", "solve_time_ms"):
+        d["summary"].pop(k, None)
+    for c in d["summary"]["candidates"]:
+        c.pop("solve_time_ms", None)
+    d.pop("created", None)
+    return d
+
+
+def _entries(cache_dir: Path) -> list[Path]:
+    return sorted(p for p in cache_dir.rglob("*.bin"))
+
+
+@pytest.fixture(scope="module")
+def three_runs(tmp_path_factory):
+    """The same grasp planned with the cache off, with an empty cache (filling it) and with the
+    filled cache, each in a fresh process."""
+    tmp = tmp_path_factory.mktemp("cache")
+    plans = {}
+    for name, enabled in (("off", False), ("empty", True), ("filled", True)):
+        out = tmp / f"{name}.json"
+        r = _cli("grasp", OBJECT, "-o", str(out), cache_dir=tmp / "c", enabled=enabled)
+        assert r.returncode == 0, r.stderr
+        plans[name] = out
+        if name == "off":
+            assert not (tmp / "c").exists(), "VINE_PLAN_CACHE=off wrote to the cache"
+    return tmp, plans
+
+
+def test_plans_are_identical_with_and_without_the_cache(three_runs):
+    _, plans = three_runs
+    off = _plan_without_timings(plans["off"])
+    assert _plan_without_timings(plans["empty"]) == off
+    assert _plan_without_timings(plans["filled"]) == off
+
+
+def test_the_first_call_fills_the_cache_with_solvers_maps_and_curves(three_runs):
+    tmp, _ = three_runs
+    kinds = {p.name.split("-", 1)[0] for p in _entries(tmp / "c")}
+    assert {"nlp", "maps", "curve", "seeds"} <= kinds
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "garbage", "empty"])
+def test_a_corrupt_entry_is_rebuilt_not_fatal(three_runs, tmp_path, damage):
+    src, plans = three_runs
+    import shutil
+
+    c = tmp_path / "c"
+    shutil.copytree(src / "c", c)
+    for p in _entries(c):
+        blob = bytearray(p.read_bytes())
+        if damage == "truncate":
+            blob = blob[: len(blob) // 2]
+        elif damage == "flip":
+            blob[len(blob) // 2] ^= 0x40
+        elif damage == "garbage":
+            blob = bytearray(b"not a cache entry" * 3)
+        else:
+            blob = bytearray()
+        p.write_bytes(bytes(blob))
+    out = tmp_path / "plan.json"
+    r = _cli("grasp", OBJECT, "-o", str(out), cache_dir=c)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == ""
+    assert _plan_without_timings(out) == _plan_without_timings(plans["off"])
+    # every entry was written again, whole
+    for p in _entries(c):
+        assert cache._read(p) is not None, p
+
+
+def test_an_unwritable_cache_is_skipped(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("a file where the cache folder would be")
+    out = tmp_path / "plan.json"
+    r = _cli("grasp", str(ROOT / "problems/grasp/screwdriver.toml"), "-o", str(out), cache_dir=blocker / "c")
+    assert r.returncode == 0, r.stderr
+    assert out.exists()
+
+
+def test_cache_info_and_clear(three_runs, tmp_path):
+    import shutil
+
+    src, _ = three_runs
+    c = tmp_path / "c"
+    shutil.copytree(src / "c", c)
+    stale = c / "0.0.0-0000000000" / "shared" / "maps-0123.bin"
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"old")
+    r = _cli("cache", "info", "--json", cache_dir=c)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["path"] == str(c) and d["exit_code"] == 0
+    files = {e["file"]: e for e in d["entries"]}
+    assert len(files) == len(_entries(c))
+    assert d["total_bytes"] == sum(p.stat().st_size for p in _entries(c))
+    assert files[str(stale.relative_to(c))]["stale"] is True
+    assert sum(not e["stale"] for e in d["entries"]) == len(_entries(c)) - 1
+    assert all(e["bytes"] > 0 and e["kind"] in ("nlp", "maps", "curve", "seeds") for e in d["entries"])
+    text = _cli("cache", "info", cache_dir=c).stdout
+    assert str(c) in text and "stale" in text
+    r = _cli("cache", "clear", "--json", cache_dir=c)
+    assert json.loads(r.stdout)["removed"] == len(files)
+    assert _entries(c) == []
+    assert json.loads(_cli("cache", "info", "--json", cache_dir=c).stdout)["entries"] == []
+
+
+def _write_entry(args) -> int:
+    cache_dir, i = args
+    os.environ["VINE_PLAN_CACHE_DIR"] = cache_dir
+    big = bytes(range(256)) * 40_000  # 10 MB: a reader would see a half-written file if it could
+    value = cache.cached("test", "shared-key", lambda: (i, big))
+    assert value[1] == big
+    return value[0]
+
+
+def test_concurrent_writers_never_leave_a_partial_entry(tmp_path):
+    with ProcessPoolExecutor(4) as pool:
+        got = list(pool.map(_write_entry, [(str(tmp_path), i) for i in range(16)]))
+    assert len(got) == 16
+    (entry,) = list(tmp_path.rglob("test-*.bin"))
+    assert cache._read(entry) is not None
+    assert not list(tmp_path.rglob("*.tmp")), "a temporary file was left behind"
+
+
+def test_cache_fill_builds_every_solver(tmp_path):
+    r = _cli("cache", "fill", "--json", cache_dir=tmp_path)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert sorted(d["solvers"]) == sorted(
+        f"{s}/{m}" for s in ("fingers_120", "fingers_70") for m in ("enclosure", "fingertip")
+    )
+    assert len(list(tmp_path.rglob("nlp-*.bin"))) == 4

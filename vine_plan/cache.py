@@ -1,0 +1,185 @@
+"""What is built once, kept on disk: solvers, coarse maps and finger curves (issue 15).
+
+Entries live under the user's cache directory (``$VINE_PLAN_CACHE_DIR``, else
+``$XDG_CACHE_HOME/vine_plan``, else ``~/.cache/vine_plan``), in one folder per package
+version (with a digest of its source) and, for what depends on a robot, one per robot hash (which covers the contents of
+every file the robot refers to)::
+
+    <root>/<version>-<source digest>/<robot hash>/nlp-fingers_70-enclosure-<key>.bin
+    <root>/<version>-<source digest>/shared/curve-<key>.bin
+
+Every file carries a header with the SHA-256 of its payload. A file that is short, altered,
+from another version of a library, or that cannot be read back is deleted and rebuilt,
+silently (a debug log line says so); a cache that cannot be written is skipped. Writes go
+to a temporary file in the same folder, then ``os.replace``, so concurrent processes never
+read half a file, and at worst build the same entry twice. ``VINE_PLAN_CACHE=off``
+disables the cache: every entry is built in memory, exactly as on a miss, so results are
+the same with and without it.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import logging
+import os
+import pickle
+import shutil
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TypeVar
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+MAGIC = b"VPCACHE1"
+SUFFIXES = (".bin", ".so")
+"""What the cache writes: pickled entries, and compiled solver libraries."""
+
+
+@functools.lru_cache(maxsize=1)
+def version() -> str:
+    """The folder the entries are kept under: the package version and a digest of the package's
+    source, so that an edited model never reads what the old code built."""
+    from vine_plan import __version__
+
+    pkg = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for f in sorted(pkg.rglob("*.py")):
+        h.update(str(f.relative_to(pkg)).encode())
+        h.update(f.read_bytes())
+    return f"{__version__}-{h.hexdigest()[:10]}"
+
+
+def root() -> Path:
+    """The cache's top folder (not created here)."""
+    env = os.environ.get("VINE_PLAN_CACHE_DIR")
+    if env:
+        return Path(env).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "vine_plan"
+
+
+def enabled() -> bool:
+    """False when ``VINE_PLAN_CACHE`` is ``off``, ``0``, ``no`` or ``false``."""
+    return os.environ.get("VINE_PLAN_CACHE", "on").strip().lower() not in ("off", "0", "no", "false")
+
+
+def digest(*parts) -> str:
+    """A short key of the ``repr`` of ``parts`` (floats print exactly, so equal inputs give equal keys)."""
+    return hashlib.sha256(repr(parts).encode()).hexdigest()[:20]
+
+
+def entry_path(kind: str, key: str, scope: str = "shared", suffix: str = ".bin") -> Path:
+    """Where an entry of ``kind`` lives: ``scope`` is a robot hash, or ``shared``."""
+    return root() / version() / scope / f"{kind}-{key}{suffix}"
+
+
+def _read(path: Path) -> bytes | None:
+    try:
+        blob = path.read_bytes()
+    except OSError:
+        return None
+    head = len(MAGIC) + 32
+    if (
+        len(blob) < head
+        or blob[: len(MAGIC)] != MAGIC
+        or hashlib.sha256(blob[head:]).digest() != blob[len(MAGIC) : head]
+    ):
+        log.debug("cache: %s is corrupt; rebuilding it", path)
+        _remove(path)
+        return None
+    return blob[head:]
+
+
+def _remove(path: Path) -> None:
+    try:
+        path.unlink()
+    except OSError:
+        pass
+
+
+def write_atomic(path: Path, data: bytes) -> bool:
+    """Write ``data`` to ``path`` through a temporary file and a rename; False when it cannot."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            _remove(Path(tmp))
+            raise
+    except OSError as e:
+        log.debug("cache: cannot write %s (%s); continuing without it", path, e)
+        return False
+    return True
+
+
+def cached(kind: str, key: str, build: Callable[[], T], scope: str = "shared") -> T:
+    """The entry ``kind``/``key`` from disk, or ``build()`` kept there for next time.
+
+    ``build`` must return a picklable value that depends only on what ``key`` names."""
+    if not enabled():
+        return build()
+    path = entry_path(kind, key, scope)
+    payload = _read(path)
+    if payload is not None:
+        try:
+            return pickle.loads(payload)
+        except Exception as e:  # noqa: BLE001 - any unreadable entry is rebuilt
+            log.debug("cache: %s cannot be read back (%s); rebuilding it", path, e)
+            _remove(path)
+    value = build()
+    data = pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
+    write_atomic(path, MAGIC + hashlib.sha256(data).digest() + data)
+    return value
+
+
+def info() -> dict:
+    """The cache's ``path`` and its entries (kind, scope, version, size, age), stale ones marked."""
+    top = root()
+    current = version()
+    entries = []
+    if top.is_dir():
+        for f in sorted(top.rglob("*")):
+            if not f.is_file() or f.suffix not in SUFFIXES or f.name.startswith("."):
+                continue
+            rel = f.relative_to(top).parts
+            ver = rel[0] if len(rel) == 3 else "?"
+            st = f.stat()
+            entries.append(
+                {
+                    "file": str(f.relative_to(top)),
+                    "kind": f.name.split("-", 1)[0],
+                    "scope": rel[1] if len(rel) == 3 else "?",
+                    "version": ver,
+                    "stale": ver != current,
+                    "bytes": st.st_size,
+                    "age_s": round(max(time.time() - st.st_mtime, 0.0), 1),
+                }
+            )
+    return {
+        "path": str(top),
+        "enabled": enabled(),
+        "version": current,
+        "entries": entries,
+        "total_bytes": sum(e["bytes"] for e in entries),
+    }
+
+
+def clear() -> dict:
+    """Remove every entry (of every version); what was removed."""
+    before = info()
+    top = root()
+    for sub in top.iterdir() if top.is_dir() else ():
+        if sub.is_dir():
+            shutil.rmtree(sub, ignore_errors=True)
+        elif sub.suffix in SUFFIXES or sub.name.endswith(".tmp"):
+            _remove(sub)
+    return {"path": before["path"], "removed": len(before["entries"]), "bytes": before["total_bytes"]}
