@@ -126,7 +126,7 @@ def test_cache_info_and_clear(three_runs, tmp_path):
     assert d["total_bytes"] == sum(p.stat().st_size for p in _entries(c))
     assert files[str(stale.relative_to(c))]["stale"] is True
     assert sum(not e["stale"] for e in d["entries"]) == len(_entries(c)) - 1
-    assert all(e["bytes"] > 0 and e["kind"] in ("nlp", "maps", "curve", "seeds") for e in d["entries"])
+    assert all(e["bytes"] > 0 and e["kind"] in ("nlp", "solver", "maps", "curve", "seeds") for e in d["entries"])
     text = _cli("cache", "info", cache_dir=c).stdout
     assert str(c) in text and "stale" in text
     r = _cli("cache", "clear", "--json", cache_dir=c)
@@ -153,11 +153,66 @@ def test_concurrent_writers_never_leave_a_partial_entry(tmp_path):
     assert not list(tmp_path.rglob("*.tmp")), "a temporary file was left behind"
 
 
-def test_cache_fill_builds_every_solver(tmp_path):
-    r = _cli("cache", "fill", "--json", cache_dir=tmp_path)
+CANDIDATES = sorted(f"{s}/{m}" for s in ("fingers_120", "fingers_70") for m in ("enclosure", "fingertip"))
+
+
+def test_cache_fill_without_compiling_serializes_every_solver(tmp_path):
+    r = _cli("cache", "fill", "--no-compile", "--json", cache_dir=tmp_path)
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
-    assert sorted(d["solvers"]) == sorted(
-        f"{s}/{m}" for s in ("fingers_120", "fingers_70") for m in ("enclosure", "fingertip")
-    )
-    assert len(list(tmp_path.rglob("nlp-*.bin"))) == 4
+    assert d["solvers"] == {c: "serialized" for c in CANDIDATES}
+    assert len(list(tmp_path.rglob("nlp-*.bin"))) == 4 and len(list(tmp_path.rglob("solver-*.bin"))) == 4
+    assert not list(tmp_path.rglob("*.so"))
+
+
+@pytest.fixture(scope="module")
+def compiled_cache(tmp_path_factory):
+    from vine_plan.planning.nlp_compile import compiler
+
+    if compiler() is None:
+        pytest.skip("no C compiler on this machine: the solvers stay serialized")
+    c = tmp_path_factory.mktemp("compiled") / "c"
+    r = _cli("cache", "fill", "--json", cache_dir=c)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["solvers"] == {k: "compiled" for k in CANDIDATES}
+    assert len(list(c.rglob("nlp-*.so"))) == 4
+    return c
+
+
+def test_compiled_solvers_plan_exactly_what_the_serialized_ones_plan(compiled_cache, three_runs, tmp_path):
+    _, plans = three_runs
+    out = tmp_path / "plan.json"
+    r = _cli("grasp", OBJECT, "-o", str(out), cache_dir=compiled_cache)
+    assert r.returncode == 0, r.stderr
+    assert _plan_without_timings(out) == _plan_without_timings(plans["off"])
+
+
+def test_a_damaged_library_is_never_loaded(compiled_cache, three_runs, tmp_path):
+    import shutil
+
+    _, plans = three_runs
+    c = tmp_path / "c"
+    shutil.copytree(compiled_cache, c)
+    for so in c.rglob("*.so"):
+        blob = bytearray(so.read_bytes())
+        blob[len(blob) // 3] ^= 0x01
+        so.write_bytes(bytes(blob))
+    out = tmp_path / "plan.json"
+    r = _cli("grasp", OBJECT, "-o", str(out), cache_dir=c)
+    assert r.returncode == 0, r.stderr
+    assert _plan_without_timings(out) == _plan_without_timings(plans["off"])
+    assert not list(c.rglob("*.so")) and not list(c.rglob("lib-*.bin")), "a damaged library was kept"
+
+
+def test_a_library_that_computes_anything_else_fails_the_bit_check(compiled_cache, robot):
+    """The check that admits a compiled library is real: the library of another candidate's NLP
+    (same sizes would be needed to even run; the two enclosure NLPs have them) is refused, its own
+    is admitted."""
+    from vine_plan.planning.grasp_nlp import build_grasp_nlp, nlp_cache_key
+    from vine_plan.planning.nlp_compile import check
+
+    own = build_grasp_nlp(robot, "fingers_70", "enclosure").solver
+    other = build_grasp_nlp(robot, "fingers_120", "enclosure").solver
+    (lib,) = compiled_cache.rglob(f"nlp-{nlp_cache_key('fingers_70', 'enclosure')}.so")
+    assert check(own, lib) == ""
+    assert "differs" in check(other, lib)

@@ -121,23 +121,46 @@ def write_atomic(path: Path, data: bytes) -> bool:
     return True
 
 
+_MISSING = object()
+
+
+def get(kind: str, key: str, scope: str = "shared", default=None):
+    """The entry ``kind``/``key`` if it is on disk and whole, else ``default`` (a damaged one is removed)."""
+    if not enabled():
+        return default
+    path = entry_path(kind, key, scope)
+    payload = _read(path)
+    if payload is None:
+        return default
+    try:
+        return pickle.loads(payload)
+    except Exception as e:  # noqa: BLE001 - any unreadable entry is rebuilt
+        log.debug("cache: %s cannot be read back (%s); rebuilding it", path, e)
+        _remove(path)
+        return default
+
+
+def put(kind: str, key: str, value, scope: str = "shared") -> bool:
+    """Keep ``value`` (picklable) as the entry ``kind``/``key``; False when the cache is off or unwritable."""
+    if not enabled():
+        return False
+    data = pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
+    return write_atomic(entry_path(kind, key, scope), MAGIC + hashlib.sha256(data).digest() + data)
+
+
+def remove(kind: str, key: str, scope: str = "shared", suffix: str = ".bin") -> None:
+    """Drop one entry (missing is fine)."""
+    _remove(entry_path(kind, key, scope, suffix))
+
+
 def cached(kind: str, key: str, build: Callable[[], T], scope: str = "shared") -> T:
     """The entry ``kind``/``key`` from disk, or ``build()`` kept there for next time.
 
     ``build`` must return a picklable value that depends only on what ``key`` names."""
-    if not enabled():
-        return build()
-    path = entry_path(kind, key, scope)
-    payload = _read(path)
-    if payload is not None:
-        try:
-            return pickle.loads(payload)
-        except Exception as e:  # noqa: BLE001 - any unreadable entry is rebuilt
-            log.debug("cache: %s cannot be read back (%s); rebuilding it", path, e)
-            _remove(path)
-    value = build()
-    data = pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
-    write_atomic(path, MAGIC + hashlib.sha256(data).digest() + data)
+    value = get(kind, key, scope, _MISSING)
+    if value is _MISSING:
+        value = build()
+        put(kind, key, value, scope)
     return value
 
 

@@ -105,12 +105,15 @@ def cache_fill(args) -> Result:
 
     robot = _robot(args)
     t0 = time.perf_counter()
-    built = warm_up(robot)
+    from vine_plan.planning.nlp_compile import compiler
+
+    built = warm_up(robot, compile_c=not args.no_compile)
     return {
         "robot": robot.name,
         "hash": robot.hash,
         "path": cache.info()["path"],
         "enabled": cache.enabled(),
+        "compiler": compiler(),
         "solvers": built,
         "wall_s": round(time.perf_counter() - t0, 3),
     }, 0

@@ -203,7 +203,12 @@ def build_parser() -> argparse.ArgumentParser:
     casub = ca.add_subparsers(dest="cache_command", required=True, parser_class=Parser)
     add(casub, "info", "cache_info", "where the cache is, its entries and their sizes", "json")
     add(casub, "clear", "cache_clear", "remove every entry", "json")
-    add(casub, "fill", "cache_fill", "build a robot's grasp solvers and maps into the cache now", "robot", "json")
+    fill = add(
+        casub, "fill", "cache_fill", "build a robot's grasp solvers and maps into the cache now", "robot", "json"
+    )
+    fill.add_argument(
+        "--no-compile", action="store_true", help="keep the solvers serialized (default: compile them to C with cc)"
+    )
 
     cal = sub.add_parser("calibrate", help="calibrate models from measurements")
     csub = cal.add_subparsers(dest="calibrate_command", required=True, parser_class=Parser)

@@ -85,7 +85,9 @@ def cache_clear(d: dict) -> list[str]:
 def cache_fill(d: dict) -> list[str]:
     """Which solvers are ready, and where."""
     where = d["path"] if d["enabled"] else "memory only (VINE_PLAN_CACHE is off)"
-    return [f"robot {d['robot']} ({d['hash']}): {', '.join(d['solvers'])} ready in {d['wall_s']:.2f} s -> {where}"]
+    lines = [f"robot {d['robot']} ({d['hash']}): ready in {d['wall_s']:.2f} s -> {where}"]
+    lines += [f"  {name:<24} {form}" for name, form in d["solvers"].items()]
+    return lines
 
 
 def robot_check(d: dict) -> list[str]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -99,29 +100,30 @@ class GraspNLP:
     ubg: np.ndarray
     lbx: np.ndarray
     ubx: np.ndarray
-    functions: tuple[object, object] | None = None
-    """The IPOPT solver and the constraint function, once built or deserialized."""
-    serialized: tuple[str, str] | None = None
-    """Their CasADi serialization, from the disk cache, deserialized on first use (a candidate
-    its precheck refuses never pays for it)."""
+    functions: list | None = None
+    """The IPOPT solver and the constraint function, as far as they are loaded."""
+    form: str = "built"
+    """How the solver was had: ``built`` here, ``serialized`` from the cache, or ``compiled`` (C)."""
+    loader: Callable[[int], object] | None = None
+    """Loads function 0 (the solver) or 1 (the constraints) on first use, from the disk cache (a
+    candidate its precheck refuses never pays for deserializing its solver)."""
 
-    def _functions(self) -> tuple[object, object]:
+    def _function(self, i: int):
         if self.functions is None:
-            import casadi as ca
-
-            self.functions = tuple(ca.Function.deserialize(b) for b in self.serialized)
-            self.serialized = None
-        return self.functions
+            self.functions = [None, None]
+        if self.functions[i] is None:
+            self.functions[i] = self.loader(i)
+        return self.functions[i]
 
     @property
     def solver(self):
         """The CasADi IPOPT solver: (x0, p, lbx, ubx, lbg, ubg) -> x, f, g."""
-        return self._functions()[0]
+        return self._function(0)
 
     @property
     def g_fn(self):
         """CasADi function (x, p) -> the constraint values, in the order of ``labels``."""
-        return self._functions()[1]
+        return self._function(1)
 
     @property
     def x_names(self) -> tuple[str, ...]:
@@ -174,23 +176,23 @@ def build_grasp_nlp(robot: RobotSpec, finger_set: str, mode: str, ipopt: dict | 
         ubg=np.array([hi for *_, hi in rows]),
         lbx=form.lbx,
         ubx=form.ubx,
-        functions=(solver, ca.Function("g", [form.x, form.p], [gexpr])),
+        functions=[solver, ca.Function("g", [form.x, form.p], [gexpr])],
     )
 
 
 def _record(nlp: GraspNLP) -> dict:
-    """A built NLP as plain data for the disk cache (the CasADi functions serialized)."""
+    """A built NLP's description as plain data for the disk cache (the constraint function
+    serialized; the solver, 10 MB, is an entry of its own)."""
     return {
         "blocks": nlp.variables.blocks,
         "params": nlp.params.blocks,
         "labels": list(nlp.labels),
         "bounds": (nlp.lbg, nlp.ubg, nlp.lbx, nlp.ubx),
-        "solver": nlp.solver.serialize(),
         "g": nlp.g_fn.serialize(),
     }
 
 
-def _from_record(robot: RobotSpec, finger_set: str, mode: str, rec: dict) -> GraspNLP:
+def _from_record(robot: RobotSpec, finger_set: str, mode: str, rec: dict, loader) -> GraspNLP:
     if tuple(rec["params"]) != PARAMS.blocks:
         raise ValueError("the cached NLP has another parameter layout")
     lbg, ubg, lbx, ubx = rec["bounds"]
@@ -205,7 +207,8 @@ def _from_record(robot: RobotSpec, finger_set: str, mode: str, rec: dict) -> Gra
         ubg=ubg,
         lbx=lbx,
         ubx=ubx,
-        serialized=(rec["solver"], rec["g"]),
+        form="serialized",
+        loader=loader,
     )
 
 
@@ -234,38 +237,70 @@ def grasp_nlp(robot: RobotSpec, finger_set: str, mode: str) -> GraspNLP:
 
 def _load_or_build(robot: RobotSpec, finger_set: str, mode: str) -> GraspNLP:
     from vine_plan import cache
+    from vine_plan.planning import nlp_compile
 
-    built: list[GraspNLP] = []
+    key, scope = nlp_cache_key(finger_set, mode), robot.hash
+    rec = cache.get("nlp", key, scope)
+    if rec is not None:
+        import casadi as ca
 
-    def build() -> dict:
-        built.append(build_grasp_nlp(robot, finger_set, mode))
-        return _record(built[0])
+        def loader(i: int):
+            if i == 1:
+                return ca.Function.deserialize(rec["g"])
+            blob = cache.get("solver", key, scope)
+            if blob is not None:
+                try:
+                    return ca.Function.deserialize(blob)
+                except Exception:  # noqa: BLE001 - an entry that does not load is rebuilt
+                    cache.remove("solver", key, scope)
+            fresh = build_grasp_nlp(robot, finger_set, mode)
+            cache.put("solver", key, fresh.solver.serialize(), scope)
+            return fresh.solver
 
-    key = nlp_cache_key(finger_set, mode)
-    for _ in range(2):
-        rec = cache.cached("nlp", key, build, scope=robot.hash)
-        if built:
-            return built[0]
         try:
-            return _from_record(robot, finger_set, mode, rec)
-        except Exception:  # noqa: BLE001 - an entry that does not load is removed and rebuilt
-            cache.entry_path("nlp", key, robot.hash).unlink(missing_ok=True)
-    return build_grasp_nlp(robot, finger_set, mode)
+            nlp = _from_record(robot, finger_set, mode, rec, loader)
+        except Exception:  # noqa: BLE001 - a description that does not load is rebuilt
+            nlp = None
+        if nlp is not None:
+            compiled = nlp_compile.load(key, scope, f"grasp_{finger_set}_{mode}", IPOPT_OPTIONS)
+            if compiled is not None:  # checked bit for bit against the serialized form when compiled
+                nlp.functions = [compiled, None]
+                nlp.form = "compiled"
+            return nlp
+    nlp = build_grasp_nlp(robot, finger_set, mode)
+    cache.put("solver", key, nlp.solver.serialize(), scope)
+    cache.put("nlp", key, _record(nlp), scope)
+    return nlp
 
 
-def warm_up(robot: RobotSpec) -> list[str]:
+def warm_up(robot: RobotSpec, compile_c: bool = False) -> dict[str, str]:
     """Load or build every grasp NLP and coarse map of ``robot`` (what a worker does before its
-    first problem); the candidates made ready, as ``set/mode``."""
+    first problem), and with ``compile_c`` compile the solvers to C where a compiler exists; per
+    candidate (``set/mode``), the form its solver is in: ``compiled`` or ``serialized``, or why
+    it could not be compiled."""
+    from vine_plan import cache
+    from vine_plan.planning import nlp_compile
     from vine_plan.planning.grasp_constraints import MODES
     from vine_plan.planning.grasp_seed import largest_enclosable_radius
 
-    ready = []
+    jobs, ready = [], {}
     for tool in robot.tools_of("finger_set"):
         for mode in MODES:
             nlp = grasp_nlp(robot, tool.name, mode)
             _, fg = finger_geom(robot, tool.name)
             largest_enclosable_radius(fg, nlp.upper("bend"))
-            ready.append(f"{tool.name}/{mode}")
+            name = f"{tool.name}/{mode}"
+            ready[name] = "compiled" if nlp.form == "compiled" else "serialized"
+            if compile_c and ready[name] != "compiled" and cache.enabled():
+                jobs.append((name, nlp))
+    if jobs:
+        results = nlp_compile.compile_all(
+            [(nlp.solver, nlp_cache_key(nlp.finger_set, nlp.mode), robot.hash) for _, nlp in jobs]
+        )
+        for (name, nlp), (ok, why) in zip(jobs, results, strict=True):
+            ready[name] = "compiled" if ok else f"serialized ({why})"
+            if ok:
+                _CACHE.pop((robot.hash, nlp.finger_set, nlp.mode), None)
     return ready
 
 
