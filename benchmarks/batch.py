@@ -1,7 +1,9 @@
 """Batch throughput on the same 200 problems: 1 and 2 local workers, and Ray (local cluster).
 
-Run: ``python benchmarks/batch.py [--problems N]``. Prints problems per second and the
-ratios against one local worker; checks that every engine gives identical results.
+Run: ``python benchmarks/batch.py [--problems N]``. Per engine: the start-up (pool or
+cluster start and every worker's warm-up from the disk cache), then the throughput once
+the workers are up, as problems per second and as the ratio against one local worker in
+the same run; and whether every engine gave identical results.
 """
 
 from __future__ import annotations
@@ -35,16 +37,20 @@ def main() -> None:
             ("local, 2 workers", "local", 2),
             ("ray, 2 CPUs", "ray", 2),
         ):
+            timing: dict = {}
             t0 = time.perf_counter()
-            out = run_batch(files, engine, workers)
-            rows[name] = (time.perf_counter() - t0, out)
-    base = rows["local, 1 worker"][0]
-    ref = [{k: r[k] for k in RESULT_KEYS if k != "problem"} for r in rows["local, 1 worker"][1]]
-    print(f"{args.problems} problems ({len(src)} distinct grasp and delivery files, repeated)")
-    print(f"{'engine':<18}{'wall s':>8}{'problems/s':>12}{'vs 1 worker':>13}  identical results")
-    for name, (wall, out) in rows.items():
+            out = run_batch(files, engine, workers, timing=timing)
+            rows[name] = (time.perf_counter() - t0, timing, out)
+    base = rows["local, 1 worker"][1]["solve_s"]
+    ref = [{k: r[k] for k in RESULT_KEYS if k != "problem"} for r in rows["local, 1 worker"][2]]
+    print(f"{args.problems} problems ({len(src)} distinct problem files, repeated)")
+    print(f"{'engine':<18}{'start-up s':>11}{'solve s':>9}{'problems/s':>12}{'vs 1 worker':>13}  identical results")
+    for name, (_wall, timing, out) in rows.items():
         same = [{k: r[k] for k in RESULT_KEYS if k != "problem"} for r in out] == ref
-        print(f"{name:<18}{wall:>8.2f}{len(out) / wall:>12.2f}{base / wall:>13.2f}  {same}")
+        print(
+            f"{name:<18}{timing['startup_s']:>11.2f}{timing['solve_s']:>9.2f}{len(out) / timing['solve_s']:>12.2f}"
+            f"{base / timing['solve_s']:>13.2f}  {same}"
+        )
 
 
 if __name__ == "__main__":

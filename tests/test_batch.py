@@ -69,3 +69,24 @@ def test_batch_reports_skipped_and_errors_per_row(tmp_path, capsys):
     reasons = {Path(r["problem"]).name: r["reason"] for r in d["results"]}
     assert "diameter_mm = '40'" in reasons["d.toml"] and "not UTF-8" in reasons["e.toml"]
     assert d["exit_code"] == 2 and "d.toml" in d["error"] and "e.toml" in d["error"]
+
+
+@pytest.mark.parametrize("n, workers", [(0, 1), (1, 1), (7, 2), (60, 2), (200, 2), (5000, 8), (100_000, 3)])
+def test_chunks_cover_every_problem_once_in_order(n, workers):
+    from vine_plan.batch import chunks
+
+    parts = chunks(n, workers)
+    assert [i for part in parts for i in part] == list(range(n))
+    assert all(1 <= len(p) <= 16 for p in parts)
+    if n >= 64 * workers:
+        assert len(parts) >= 32 * workers or max(len(p) for p in parts) == 16  # the workers stay balanced
+
+
+def test_startup_is_reported_apart_from_solving(capsys):
+    timing: dict = {}
+    rows = run_batch(expand("problems/delivery"), "local", workers=2, timing=timing)
+    assert len(rows) == 3 and timing["startup_s"] >= 0 and timing["solve_s"] > 0
+    assert main(["batch", "problems/delivery", "--workers", "2", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["startup_s"] >= 0 and d["solve_s"] > 0
+    assert d["problems_per_s"] == pytest.approx(len(d["results"]) / d["solve_s"], rel=0.01)

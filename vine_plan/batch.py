@@ -50,6 +50,45 @@ def solve_problem(path: str, robot_file: str | None = None) -> dict:
     }
 
 
+def warm(robot_file: str | None = None, worker: bool = False) -> None:
+    """Load the robot and its grasp solvers and maps (from the disk cache, else built and kept
+    there): what each worker does once, before its first problem. In a ``worker``, plans
+    solve their candidates one after the other (the workers are the parallelism)."""
+    from vine_plan.planning.grasp_nlp import warm_up
+    from vine_plan.planning.parallel import set_jobs
+    from vine_plan.robot import default_robot, load_robot
+
+    if worker:
+        set_jobs(1)
+    try:
+        robot = load_robot(robot_file) if robot_file else default_robot()
+        warm_up(robot)
+    except Exception:  # noqa: BLE001 - a bad robot file is every problem's error row, not the pool's
+        pass
+
+
+def _solve_chunk(fn, files: list[str], robot_file: str | None) -> list[dict]:
+    return [fn(f, robot_file) for f in files]
+
+
+def _ray_chunk(fn, files: list[str], robot_file: str | None) -> list[dict]:
+    if robot_file not in _RAY_WARM:  # once per Ray worker process
+        warm(robot_file, worker=True)
+        _RAY_WARM.add(robot_file)
+    return _solve_chunk(fn, files, robot_file)
+
+
+_RAY_WARM: set = set()
+
+
+def chunks(n: int, workers: int) -> list[range]:
+    """Problems in chunks: about 32 per worker, so that the per-task overhead (a few ms on Ray)
+    is paid rarely while the last chunks still balance the workers (a grasp takes 0.1–5 s);
+    at most 16 problems each."""
+    size = max(1, min(16, n // (32 * workers)))
+    return [range(i, min(i + size, n)) for i in range(0, n, size)]
+
+
 def run_batch(
     paths: list[Path],
     engine: str = "local",
@@ -58,24 +97,39 @@ def run_batch(
     address: str | None = None,
     progress=None,
     fn=None,
+    timing: dict | None = None,
 ) -> list[dict]:
     """Solve every problem with ``fn(path, robot_file)`` (default :func:`solve_problem`); rows come
-    back in input order."""
+    back in input order.
+
+    The robot's solvers are put in the disk cache first (:func:`warm`), every worker warms from
+    it once, and problems go out in :func:`chunks`. ``timing``, when given, receives
+    ``startup_s`` (pool or cluster start and warm-up) and ``solve_s`` (the rest)."""
+    import time
+
     fn = fn or solve_problem
     if not 1 <= workers <= 1024:
         raise InvalidInputError(f"--workers = {workers}: must be from 1 to 1024")
+    if engine not in ("local", "ray"):
+        raise InvalidInputError(f"--engine {engine!r}: must be local or ray")
     files = [str(p) for p in paths]
     rows: list[dict | None] = [None] * len(files)
+    parts = chunks(len(files), workers)
+    t0 = time.perf_counter()
+    warm(robot_file)  # fill the disk cache once, so the workers only read it
     if engine == "local":
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import ProcessPoolExecutor, as_completed, wait
 
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futs = {pool.submit(fn, f, robot_file): i for i, f in enumerate(files)}
+        with ProcessPoolExecutor(max_workers=workers, initializer=warm, initargs=(robot_file, True)) as pool:
+            wait([pool.submit(int, 0) for _ in range(workers)])  # start (and warm) every worker
+            t1 = time.perf_counter()
+            futs = {pool.submit(_solve_chunk, fn, [files[i] for i in part], robot_file): part for part in parts}
             for fut in as_completed(futs):
-                rows[futs[fut]] = fut.result()
+                for i, row in zip(futs[fut], fut.result(), strict=True):
+                    rows[i] = row
                 if progress:
-                    progress(1)
-    elif engine == "ray":
+                    progress(len(futs[fut]))
+    else:
         try:
             import ray
         except ImportError as e:
@@ -89,17 +143,22 @@ def run_batch(
                 where = f"the Ray cluster at {address!r}" if address else "a local Ray cluster"
                 raise InvalidInputError(f"cannot start or join {where}: {' '.join(str(e).split())}") from e
         try:
-            remote = ray.remote(fn)
-            refs = {remote.remote(f, robot_file): i for i, f in enumerate(files)}
+            remote = ray.remote(_ray_chunk)
+            # start and warm the workers before the clock for throughput starts
+            ray.get([remote.remote(fn, [], robot_file) for _ in range(workers)])
+            t1 = time.perf_counter()
+            refs = {remote.remote(fn, [files[i] for i in part], robot_file): part for part in parts}
             pending = list(refs)
             while pending:
                 done, pending = ray.wait(pending, num_returns=1)
-                rows[refs[done[0]]] = ray.get(done[0])
+                for i, row in zip(refs[done[0]], ray.get(done[0]), strict=True):
+                    rows[i] = row
                 if progress:
-                    progress(1)
+                    progress(len(refs[done[0]]))
         finally:
             if started:
                 ray.shutdown()
-    else:
-        raise InvalidInputError(f"--engine {engine!r}: must be local or ray")
+    if timing is not None:
+        timing["startup_s"] = t1 - t0
+        timing["solve_s"] = time.perf_counter() - t1
     return [r for r in rows if r is not None]

@@ -19,13 +19,31 @@ from vine_plan.robot import AXES, default_robot, parse_robot
 
 R = default_robot()
 PROBLEMS = sorted(Path("problems/grasp").glob("*.toml"))
-RESULTS = {p.stem: plan_grasp(R, load_object(p)) for p in PROBLEMS}
+RESULTS = {p.stem: plan_grasp(R, load_object(p), all_candidates=True) for p in PROBLEMS}  # every candidate decided
 
 
 def _cand(res, finger_set, mode):
     """The candidate of a finger set and mode: the feasible one if any roll gave one."""
     cs = [c for c in res.candidates if c.solution.finger_set == finger_set and c.solution.mode == mode]
     return next((c for c in cs if c.feasible), cs[0])
+
+
+def test_checking_only_down_to_the_chosen_candidate_chooses_the_same_grasp():
+    """The default plan checks the ranked NLP solutions until one passes; it chooses exactly what
+    deciding every candidate chooses, and leaves only lower-ranked solutions unchecked."""
+    for name, full in RESULTS.items():
+        lazy = plan_grasp(R, full.obj)
+        assert lazy.feasible == full.feasible, name
+        if full.feasible:
+            a, b = lazy.chosen.solution, full.chosen.solution
+            assert (a.finger_set, a.mode, a.roll_rad) == (b.finger_set, b.mode, b.roll_rad), name
+            assert np.array_equal(a.stats["x"], b.stats["x"]), name
+            da, db = lazy.plan.to_dict(), full.plan.to_dict()
+            da.pop("summary"), db.pop("summary")
+            assert da == db, name
+        unchecked = [c for c in lazy.candidates if not c.checked]
+        assert all(c.solution.feasible and not c.feasible for c in unchecked), name
+        assert all(c.checked for c in full.candidates), name
 
 
 def test_every_object_gets_an_answer_with_reasons():
@@ -267,7 +285,7 @@ def test_pull_out_rises_with_body_pressure_and_enclosure_beats_fingertip():
         },
         "pull_out_cylinder",
     )
-    res = plan_grasp(R, cyl, rolls=(0.0,))
+    res = plan_grasp(R, cyl, rolls=(0.0,), all_candidates=True)
     enc, tip = _cand(res, "fingers_120", "enclosure"), _cand(res, "fingers_120", "fingertip")
     assert enc.feasible and tip.feasible, (enc.reason, tip.reason)
     curves = {

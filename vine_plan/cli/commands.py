@@ -308,7 +308,7 @@ def grasp(args) -> Result:
     start = TipState.home(robot)
     if args.from_tip_mm is not None:
         start = TipState(validate_tip(np.array(args.from_tip_mm) * MM, "--from-tip-mm"), start.zeta_m)
-    result = plan_grasp(robot, obj, start)
+    result = plan_grasp(robot, obj, start, all_candidates=args.all_candidates)
     s = result.summary()
     s["plan_file"] = s["figure"] = None
     if not result.feasible:
@@ -462,21 +462,30 @@ def log_plot(args) -> Result:
 # Many problems.
 
 
-def _run_files(args, what: str, fn, workers: int) -> tuple[list[dict], float]:
-    """Expand ``args.path`` and run every file on the chosen engine, with a progress bar."""
+def _run_files(args, what: str, fn, workers: int) -> tuple[list[dict], float, dict]:
+    """Expand ``args.path`` and run every file on the chosen engine, with a progress bar; the rows,
+    the wall time and its split into start-up and solving."""
     from vine_plan.batch import expand, run_batch
 
     files = expand(args.path)
     bar = _progress(args, len(files), "problem", f"{what} ({args.engine})")
     t0 = time.perf_counter()
+    timing: dict = {}
     try:
         rows = run_batch(
-            files, args.engine, workers, args.robot, args.address, (lambda k: bar.update(k)) if bar else None, fn
+            files,
+            args.engine,
+            workers,
+            args.robot,
+            args.address,
+            (lambda k: bar.update(k)) if bar else None,
+            fn,
+            timing,
         )
     finally:
         if bar is not None:
             bar.close()
-    return rows, time.perf_counter() - t0
+    return rows, time.perf_counter() - t0, {k: round(v, 3) for k, v in timing.items()}
 
 
 def _write_csv(path: str, rows: list[dict], fields: list[str]) -> None:
@@ -497,7 +506,7 @@ def bench(args) -> Result:
     """Run the benchmark suite and compare every outcome with its expectation (exit 1 on a difference)."""
     from vine_plan.bench import evaluate_problem, markdown, summarize, update_readme
 
-    rows, wall = _run_files(args, "bench", evaluate_problem, args.workers or 2)
+    rows, wall, _ = _run_files(args, "bench", evaluate_problem, args.workers or 2)
     summ = summarize(rows)
     if args.csv:
         _write_csv(args.csv, rows, ["name", "kind", "expected", "got", "metric", "passed", "solve_time_ms", "source"])
@@ -517,7 +526,7 @@ def batch(args) -> Result:
     from vine_plan.batch import solve_problem
 
     workers = args.workers or 1
-    rows, wall = _run_files(args, "batch", solve_problem, workers)
+    rows, wall, timing = _run_files(args, "batch", solve_problem, workers)
     if args.csv:
         _write_csv(args.csv, rows, ["problem", "kind", "status", "feasible", "summary", "reason", "solve_time_ms"])
     counts = {s: sum(r["status"] == s for r in rows) for s in ("solved", "infeasible", "error", "skipped")}
@@ -525,7 +534,9 @@ def batch(args) -> Result:
         "engine": args.engine,
         "workers": workers,
         "wall_s": round(wall, 3),
-        "problems_per_s": round(len(rows) / wall, 3) if wall > 0 else None,
+        "startup_s": timing.get("startup_s"),
+        "solve_s": timing.get("solve_s"),
+        "problems_per_s": round(len(rows) / timing["solve_s"], 3) if timing.get("solve_s") else None,
         "counts": counts,
         "results": rows,
         "csv": args.csv,

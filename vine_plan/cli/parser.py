@@ -118,6 +118,11 @@ def build_parser() -> argparse.ArgumentParser:
     gr = add(sub, "grasp", "grasp", "plan a grasp of an object into a plan file", "robot", "output", "plot", "json")
     gr.add_argument("object", help="object file (TOML)")
     gr.add_argument("--from-tip-mm", nargs=3, type=finite, metavar=("X", "Y", "Z"), help="start tip (default home)")
+    gr.add_argument(
+        "--all-candidates",
+        action="store_true",
+        help="check every NLP solution, not only down to the chosen one (same choice; a full table)",
+    )
 
     run = add(sub, "run", "run", "run a plan on the digital twin, EPOS2 drives over CANopen, or dry", "robot", "json")
     run.add_argument("plan", help="plan file (JSON)")

@@ -157,7 +157,13 @@ def grasp(s: dict) -> list[str]:
     out = [f"object {s['object']}: candidates"]
     out.append(f"  {'finger set':<13}{'mode':<11}{'roll':>5}  {'result':<10}{'ms':>7}{'iter':>6}  reason")
     for c in s["candidates"]:
-        result = "feasible" if c["feasible"] else ("refused" if c["status"] == "optimal" else c["status"])
+        result = (
+            "feasible"
+            if c["feasible"]
+            else "unchecked"
+            if not c.get("checked", True)
+            else ("refused" if c["status"] == "optimal" else c["status"])
+        )
         out.append(
             f"  {c['finger_set']:<13}{c['mode']:<11}{c['approach_roll_deg']:>5g}  {result:<10}"
             f"{c['solve_time_ms']:>7.1f}{c['iterations'] or 0:>6}  {c['reason']}"
@@ -295,7 +301,8 @@ def batch(d: dict) -> list[str]:
     c = d["counts"]
     rate = f"{d['problems_per_s']:.2f} problems/s" if d["problems_per_s"] else "-"
     out.append(
-        f"{len(d['results'])} problems in {d['wall_s']:.2f} s on {d['engine']} ({rate}): {c['solved']} solved, "
+        f"{len(d['results'])} problems in {d['wall_s']:.2f} s on {d['engine']} ({d['startup_s']:.2f} s start-up "
+        f"and warm-up, then {rate}): {c['solved']} solved, "
         f"{c['infeasible']} infeasible, {c['error']} errors, {c['skipped']} skipped"
     )
     if d.get("csv"):

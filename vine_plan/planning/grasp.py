@@ -37,8 +37,9 @@ from vine_plan.plan import Plan
 from vine_plan.planning.builder import PlanBuilder
 from vine_plan.planning.forces import PULL_OUT, ForceCheck, check_contact_forces
 from vine_plan.planning.grasp_constraints import MODES
-from vine_plan.planning.grasp_nlp import GraspSolution, grasp_nlp, solve_grasp_nlp
+from vine_plan.planning.grasp_nlp import GraspSolution, grasp_nlp
 from vine_plan.planning.grasp_params import LIFT_M, GraspParams, finger_geom
+from vine_plan.planning.parallel import solve_many
 from vine_plan.robot.spec import RobotSpec
 from vine_plan.units import DEG, KPA, MM
 
@@ -64,6 +65,9 @@ class Candidate:
     """The contact-force SOCP's answer (None when not reached)."""
     plan: Plan | None = None
     """The timed plan (None when refused)."""
+    checked: bool = True
+    """False for an NLP solution ranked below the chosen one and left unchecked (``plan_grasp``
+    without ``all_candidates``): neither feasible nor refused."""
 
 
 @dataclass
@@ -136,6 +140,7 @@ def _candidate_dict(c: Candidate) -> dict:
         "approach_roll_deg": round(s.roll_rad / DEG, 3),
         "status": s.status.value,
         "feasible": c.feasible,
+        "checked": c.checked,
         "reason": c.reason,
         "iterations": s.stats.get("iterations"),
         "solve_time_ms": round(s.stats.get("solve_time_ms", 0.0), 3),
@@ -269,11 +274,19 @@ def approach_rolls(robot: RobotSpec, obj: ObjectSpec) -> tuple[float, ...]:
 
 
 def plan_grasp(
-    robot: RobotSpec, obj: ObjectSpec, start: TipState | None = None, rolls: tuple[float, ...] | None = None
+    robot: RobotSpec,
+    obj: ObjectSpec,
+    start: TipState | None = None,
+    rolls: tuple[float, ...] | None = None,
+    all_candidates: bool = False,
 ) -> GraspResult:
-    """Plan a grasp of ``obj``: every candidate (finger set, mode, approach roll) through every
-    check, the best feasible one chosen (robustness first, then objective); an infeasible
-    object gives a result with ``plan = None`` and every candidate's reason. ``rolls``
+    """Plan a grasp of ``obj``: every candidate (finger set, mode, approach roll) solved by the
+    NLP, the solutions ranked (robustness first, then objective) and put through the re-check,
+    the contact forces and the sequence in that order; the first that passes is chosen. An
+    infeasible object gives a result with ``plan = None`` and every candidate's reason.
+
+    The solutions ranked below the chosen one are left unchecked (``checked = False``) unless
+    ``all_candidates`` (which chooses the same one, and decides every candidate). ``rolls``
     overrides the approach rolls (a task cannot turn the base mid-way)."""
     t0 = time.perf_counter()
     start = TipState.home(robot) if start is None else start
@@ -287,21 +300,33 @@ def plan_grasp(
             raise InvalidInputError(
                 f"{obj.name}: finger_sets: {name!r} is not a finger set of robot {robot.name!r} ({', '.join(sets)})"
             )
-    sols = []
+    seens, tasks = [], []
     for roll in approach_rolls(robot, obj) if rolls is None else rolls:
         seen = obj.rolled(roll)  # the world-fixed object from the turned base
         for fs in obj.finger_sets or sets:
             prm = GraspParams(robot, fs, seen, start, roll)
             for mode in MODES:
                 if mode in obj.modes:
-                    sols.append((seen, solve_grasp_nlp(grasp_nlp(robot, fs, mode), prm)))
+                    seens.append(seen)
+                    tasks.append((grasp_nlp(robot, fs, mode), prm))
+    sols = list(zip(seens, solve_many(tasks), strict=True))
     t1 = time.perf_counter()
     timings = {"nlp": (t1 - t0) * 1e3}
-    cands = [_evaluate(robot, seen, s, start, timings) for seen, s in sols]
-    result = GraspResult(robot, obj, cands, timings_ms=timings)
-    ok = sorted(
-        (c for c in cands if c.feasible), key=lambda c: (-round(c.solution.robustness, 3), c.solution.objective)
+    cands = [Candidate(s, seen, reason=s.reason) for seen, s in sols]
+    ranked = sorted(
+        (i for i, c in enumerate(cands) if c.solution.feasible),
+        key=lambda i: (-round(cands[i].solution.robustness, 3), cands[i].solution.objective),
     )
+    ok = []
+    for i in ranked:
+        if ok and not all_candidates:
+            cands[i].checked = False
+            cands[i].reason = "not checked: a better-ranked candidate was chosen (all candidates: --all-candidates)"
+            continue
+        cands[i] = _evaluate(robot, cands[i].obj, cands[i].solution, start, timings)
+        if cands[i].feasible:
+            ok.append(cands[i])
+    result = GraspResult(robot, obj, cands, timings_ms=timings)
     timings["total"] = (time.perf_counter() - t0) * 1e3
     if not ok:
         result.why = "no feasible grasp: " + " | ".join(
@@ -314,7 +339,13 @@ def plan_grasp(
         f"{s.mode} grasp with {s.finger_set}{_roll_tag(s, ' at roll ')}: robustness {s.robustness:.2f}, "
         f"objective {s.objective:.3f}, "
         f"holds {ch.force.margin_n:.2f} N more in every direction"
-        + (f" (best of {len(ok)} feasible)" if len(ok) > 1 else " (the only feasible candidate)")
+        + (
+            f" (best of {len(ok)} feasible)"
+            if len(ok) > 1
+            else f" (the best-ranked of {len(ranked)} NLP solutions that passed every check)"
+            if not all_candidates and len(ranked) > 1
+            else " (the only feasible candidate)"
+        )
     )
     ch.plan.summary = result.summary()
     return result

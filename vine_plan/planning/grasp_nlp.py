@@ -115,6 +115,11 @@ class GraspNLP:
             self.functions[i] = self.loader(i)
         return self.functions[i]
 
+    def load(self) -> None:
+        """Load the solver and the constraint function now (before forking workers that use them)."""
+        self._function(0)
+        self._function(1)
+
     @property
     def solver(self):
         """The CasADi IPOPT solver: (x0, p, lbx, ubx, lbg, ubg) -> x, f, g."""
@@ -308,10 +313,11 @@ def _at(roll_rad: float) -> str:
     return f" at roll {math.degrees(roll_rad):.0f} deg" if roll_rad else ""
 
 
-def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams) -> GraspSolution:
-    """Solve for one object; a failure is a value with its reason, never an exception."""
+def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, reason: str | None = None) -> GraspSolution:
+    """Solve for one object; a failure is a value with its reason, never an exception.
+    ``reason``: the precheck's answer when the caller already has it."""
     t0 = time.perf_counter()
-    reason = precheck(nlp, prm)
+    reason = precheck(nlp, prm) if reason is None else reason
     common = {"finger_set": nlp.finger_set, "mode": nlp.mode, "roll_rad": prm.roll_rad}
     if reason:
         stats = {

@@ -72,7 +72,7 @@ def _grasp(data: dict, path: Path, robot_file: str | None) -> Outcome:
     robot = _robot_for(robot_file)
     obj = parse_object(data, str(path))
     _check_expected_sets(obj.expected, robot, str(path))
-    res = plan_grasp(robot, obj)
+    res = plan_grasp(robot, obj, all_candidates=True)  # the suite decides every candidate
     got = grasp_measured(res)
     out = Outcome("grasp", "solved" if res.feasible else "infeasible", got, obj.expected, source=obj.source)
     if res.feasible:
