@@ -216,3 +216,88 @@ def test_a_library_that_computes_anything_else_fails_the_bit_check(compiled_cach
     (lib,) = compiled_cache.rglob(f"nlp-{nlp_cache_key('fingers_70', 'enclosure')}.so")
     assert check(own, lib) == ""
     assert "differs" in check(other, lib)
+
+
+def _kinds(c: Path, kind: str) -> list[Path]:
+    return sorted(c.rglob(f"{kind}-*.bin"))
+
+
+@pytest.mark.parametrize("kind", ["nlp", "solver", "seeds", "maps", "curve"])
+def test_a_whole_entry_copied_under_another_name_is_refused(three_runs, tmp_path, kind):
+    """Each entry says what it is: a valid entry of another candidate, design or curve in its place
+    is rebuilt, never used."""
+    import shutil
+
+    src, plans = three_runs
+    c = tmp_path / "c"
+    shutil.copytree(src / "c", c)
+    files = _kinds(c, kind)
+    assert len(files) >= 2
+    first = files[0].read_bytes()
+    for f in files[1:]:
+        f.write_bytes(first)
+    out = tmp_path / "plan.json"
+    r = _cli("grasp", OBJECT, "-o", str(out), cache_dir=c)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == ""
+    assert _plan_without_timings(out) == _plan_without_timings(plans["off"])
+    info = json.loads(_cli("cache", "info", "--json", cache_dir=c).stdout)
+    assert all(e["valid"] for e in info["entries"]), [e["file"] for e in info["entries"] if not e["valid"]]
+
+
+def test_a_file_larger_than_any_entry_is_not_read(three_runs, tmp_path):
+    import shutil
+
+    src, plans = three_runs
+    c = tmp_path / "c"
+    shutil.copytree(src / "c", c)
+    (victim,) = [p for p in _kinds(c, "solver") if "fingers_70-enclosure" in p.name]
+    with open(victim, "wb") as f:
+        f.truncate(2**40)  # a sparse terabyte: reading it would never end
+    out = tmp_path / "plan.json"
+    r = _cli("grasp", OBJECT, "-o", str(out), cache_dir=c)
+    assert r.returncode == 0, r.stderr
+    assert _plan_without_timings(out) == _plan_without_timings(plans["off"])
+    assert victim.stat().st_size < 2**30
+
+
+def test_cache_info_marks_damaged_entries(three_runs, tmp_path):
+    import shutil
+
+    src, _ = three_runs
+    c = tmp_path / "c"
+    shutil.copytree(src / "c", c)
+    bad = _kinds(c, "maps")[0]
+    bad.write_bytes(b"garbage")
+    d = json.loads(_cli("cache", "info", "--json", cache_dir=c).stdout)
+    flags = {e["file"]: e["valid"] for e in d["entries"]}
+    assert flags.pop(str(bad.relative_to(c))) is False and all(flags.values())
+    assert "damaged" in _cli("cache", "info", cache_dir=c).stdout
+
+
+def test_cache_fill_refuses_a_cache_it_cannot_keep(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("a file where the cache folder would be")
+    r = _cli("cache", "fill", "--no-compile", cache_dir=blocker / "c")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "cannot be written" in r.stderr
+    r = _cli("cache", "fill", "--no-compile", "--json", cache_dir=tmp_path / "c", enabled=False)
+    assert r.returncode == 2 and "VINE_PLAN_CACHE is off" in json.loads(r.stdout)["error"]
+    assert json.loads(_cli("cache", "info", "--json", cache_dir=blocker / "c").stdout)["writable"] is False
+
+
+def test_a_library_and_its_record_moved_to_another_candidate_are_not_loaded(compiled_cache, three_runs, tmp_path):
+    import shutil
+
+    _, plans = three_runs
+    c = tmp_path / "c"
+    shutil.copytree(compiled_cache, c)
+    libs = sorted(c.rglob("nlp-*.so"))
+    recs = sorted(c.rglob("lib-*.bin"))
+    a, b = libs[0].read_bytes(), libs[1].read_bytes()
+    libs[0].write_bytes(b), libs[1].write_bytes(a)
+    ra, rb = recs[0].read_bytes(), recs[1].read_bytes()
+    recs[0].write_bytes(rb), recs[1].write_bytes(ra)
+    out = tmp_path / "plan.json"
+    r = _cli("grasp", OBJECT, "-o", str(out), cache_dir=c)
+    assert r.returncode == 0, r.stderr
+    assert _plan_without_timings(out) == _plan_without_timings(plans["off"])

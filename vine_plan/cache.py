@@ -77,8 +77,16 @@ def entry_path(kind: str, key: str, scope: str = "shared", suffix: str = ".bin")
     return root() / version() / scope / f"{kind}-{key}{suffix}"
 
 
+MAX_ENTRY_BYTES = 256 * 2**20
+"""Largest entry read back (a serialized solver is about 10 MB); anything larger is not ours."""
+
+
 def _read(path: Path) -> bytes | None:
     try:
+        if path.stat().st_size > MAX_ENTRY_BYTES:
+            log.debug("cache: %s is larger than any entry; rebuilding it", path)
+            _remove(path)
+            return None
         blob = path.read_bytes()
     except OSError:
         return None
@@ -133,18 +141,26 @@ def get(kind: str, key: str, scope: str = "shared", default=None):
     if payload is None:
         return default
     try:
-        return pickle.loads(payload)
-    except Exception as e:  # noqa: BLE001 - any unreadable entry is rebuilt
+        ident, value = pickle.loads(payload)
+        if ident != _ident(kind, key, scope):
+            raise ValueError(f"it holds {ident!r}")
+    except Exception as e:  # noqa: BLE001 - any unreadable or misplaced entry is rebuilt
         log.debug("cache: %s cannot be read back (%s); rebuilding it", path, e)
         _remove(path)
         return default
+    return value
+
+
+def _ident(kind: str, key: str, scope: str) -> str:
+    """What an entry says it is: a whole entry copied under another name is refused."""
+    return f"{version()}/{scope}/{kind}-{key}"
 
 
 def put(kind: str, key: str, value, scope: str = "shared") -> bool:
     """Keep ``value`` (picklable) as the entry ``kind``/``key``; False when the cache is off or unwritable."""
     if not enabled():
         return False
-    data = pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
+    data = pickle.dumps((_ident(kind, key, scope), value), protocol=pickle.HIGHEST_PROTOCOL)
     return write_atomic(entry_path(kind, key, scope), MAGIC + hashlib.sha256(data).digest() + data)
 
 
@@ -176,13 +192,15 @@ def info() -> dict:
             rel = f.relative_to(top).parts
             ver = rel[0] if len(rel) == 3 else "?"
             st = f.stat()
+            kind = f.name.split("-", 1)[0]
             entries.append(
                 {
                     "file": str(f.relative_to(top)),
-                    "kind": f.name.split("-", 1)[0],
+                    "kind": kind,
                     "scope": rel[1] if len(rel) == 3 else "?",
                     "version": ver,
                     "stale": ver != current,
+                    "valid": ver == current and _valid(f, kind, rel[1] if len(rel) == 3 else ""),
                     "bytes": st.st_size,
                     "age_s": round(max(time.time() - st.st_mtime, 0.0), 1),
                 }
@@ -190,10 +208,48 @@ def info() -> dict:
     return {
         "path": str(top),
         "enabled": enabled(),
+        "writable": writable(),
         "version": current,
         "entries": entries,
         "total_bytes": sum(e["bytes"] for e in entries),
     }
+
+
+def _valid(path: Path, kind: str, scope: str) -> bool:
+    """Whether an entry of this version would be used as it is (read only; nothing is removed)."""
+    key = path.name[len(kind) + 1 : -len(path.suffix)]
+    if path.suffix == ".so":  # a compiled library: the SHA-256 its record holds
+        rec = entry_path("lib", key, scope)
+        try:
+            blob = rec.read_bytes()
+            head = len(MAGIC) + 32
+            ident, value = pickle.loads(blob[head:])
+            return (
+                ident == _ident("lib", key, scope) and value["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+            )
+        except Exception:  # noqa: BLE001 - anything unreadable is not valid
+            return False
+    try:
+        if path.stat().st_size > MAX_ENTRY_BYTES:
+            return False
+        blob = path.read_bytes()
+        head = len(MAGIC) + 32
+        if blob[: len(MAGIC)] != MAGIC or hashlib.sha256(blob[head:]).digest() != blob[len(MAGIC) : head]:
+            return False
+        return pickle.loads(blob[head:])[0] == _ident(kind, key, scope)
+    except Exception:  # noqa: BLE001
+        return False
+
+
+def writable() -> bool:
+    """Whether entries could be written now: the cache enabled, and the nearest existing folder
+    on its path a folder this process may write to (nothing is created)."""
+    if not enabled():
+        return False
+    p = root() / version()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p.is_dir() and os.access(p, os.W_OK | os.X_OK)
 
 
 def clear() -> dict:

@@ -101,13 +101,21 @@ def cache_fill(args) -> Result:
     import time
 
     from vine_plan import cache
-    from vine_plan.planning.grasp_nlp import warm_up
-
-    robot = _robot(args)
-    t0 = time.perf_counter()
+    from vine_plan.planning.grasp_nlp import nlp_cache_key, warm_up
     from vine_plan.planning.nlp_compile import compiler
 
+    robot = _robot(args)
+    if not cache.enabled():
+        raise InvalidInputError("cache fill: VINE_PLAN_CACHE is off: nothing would be kept (unset it, or set it to on)")
+    if not cache.writable():
+        raise InvalidInputError(
+            f"cache fill: {cache.root()}: cannot be written (VINE_PLAN_CACHE_DIR or the user's cache)"
+        )
+    t0 = time.perf_counter()
     built = warm_up(robot, compile_c=not args.no_compile)
+    missing = [name for name in built if cache.get("nlp", nlp_cache_key(*name.split("/")), robot.hash) is None]
+    if missing:
+        raise InvalidInputError(f"cache fill: {cache.root()}: the solvers of {', '.join(missing)} could not be written")
     return {
         "robot": robot.name,
         "hash": robot.hash,

@@ -70,10 +70,12 @@ def _size(n: int) -> str:
 
 def cache_info(d: dict) -> list[str]:
     """Where the cache is, and every entry with its size."""
-    lines = [f"cache: {d['path']} ({'enabled' if d['enabled'] else 'disabled by VINE_PLAN_CACHE'})"]
+    state = "disabled by VINE_PLAN_CACHE" if not d["enabled"] else "enabled" if d["writable"] else "not writable"
+    lines = [f"cache: {d['path']} ({state})"]
     lines.append(f"{len(d['entries'])} entries, {_size(d['total_bytes'])} (this version: {d['version']})")
     for e in d["entries"]:
-        lines.append(f"  {_size(e['bytes']):>9}  {e['file']}{'  (stale: another version)' if e['stale'] else ''}")
+        note = "  (stale: another version)" if e["stale"] else "" if e["valid"] else "  (damaged: rebuilt on next use)"
+        lines.append(f"  {_size(e['bytes']):>9}  {e['file']}{note}")
     return lines
 
 

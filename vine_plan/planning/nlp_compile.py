@@ -57,7 +57,10 @@ def load(key: str, scope: str, name: str, options: dict):
         return None
     so = _lib_path(key, scope)
     rec = cache.get("lib", key, scope)
-    if rec is None or not so.exists():
+    if rec is None:
+        cache.remove("nlp", key, scope, ".so")  # a library without its own record is never loaded
+        return None
+    if not so.exists():
         return None
     try:
         whole = hashlib.sha256(so.read_bytes()).hexdigest() == rec["sha256"]

@@ -8,8 +8,11 @@ sent but each candidate's index and its answer. Each candidate is solved by exac
 code and data a serial solve uses, so the answers are identical (tested).
 
 ``jobs`` defaults to ``$VINE_PLAN_JOBS``, else the CPUs this process may use (at most 4);
-batch workers set it to 1 (they are the parallelism there). Where ``fork`` does not exist
-the candidates are solved one after the other.
+batch workers set it to 1 (they are the parallelism there). Where ``fork`` does not exist,
+where other Python threads run, or where Ray was imported, the candidates are solved one
+after the other (forking a multi-threaded process can deadlock its children). The
+pool is closed, not terminated, so its workers exit on their own whatever signal handlers
+the process has installed (a forked worker also resets SIGTERM and SIGINT to default).
 """
 
 from __future__ import annotations
@@ -36,13 +39,38 @@ def jobs() -> int:
     if _JOBS is not None:
         return max(1, _JOBS)
     env = os.environ.get("VINE_PLAN_JOBS", "").strip()
-    if env.isdigit() and int(env) >= 1:
+    if env:
+        if not env.isdigit() or not 1 <= int(env) <= 64:
+            from vine_plan.errors import InvalidInputError
+
+            raise InvalidInputError(f"VINE_PLAN_JOBS = {env!r}: must be an integer from 1 to 64 (processes per plan)")
         return int(env)
     try:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:
         cpus = os.cpu_count() or 1
     return max(1, min(cpus, 4))
+
+
+def _can_fork() -> bool:
+    """Whether forking this process is safe: the platform has fork, no other Python thread runs
+    (a CAN notifier or a writer thread could hold a lock the children would need), and no Ray
+    driver has run here (its gRPC threads are not Python's)."""
+    import sys
+    import threading
+
+    if "fork" not in multiprocessing.get_all_start_methods() or threading.active_count() > 1:
+        return False
+    return "ray" not in sys.modules
+
+
+def _child() -> None:
+    """In a forked worker: the default signal dispositions, whatever handlers the parent had (an
+    executor's SIGTERM handler must not keep a worker alive when the pool ends it)."""
+    import signal
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, signal.SIG_DFL)
 
 
 def _solve(i: int) -> GraspSolution:
@@ -56,14 +84,19 @@ def solve_many(tasks: list[tuple[GraspNLP, GraspParams]]) -> list[GraspSolution]
     reasons = [precheck(nlp, prm) for nlp, prm in tasks]
     todo = [i for i, r in enumerate(reasons) if not r]
     n = min(jobs(), len(todo))
-    if n < 2 or "fork" not in multiprocessing.get_all_start_methods():
+    if n < 2 or not _can_fork():
         return [solve_grasp_nlp(nlp, prm, r) for (nlp, prm), r in zip(tasks, reasons, strict=True)]
     for i in todo:  # load the solvers once, here, so that every child inherits them
         tasks[i][0].load()
     _TASKS = [(nlp, prm, r) for (nlp, prm), r in zip(tasks, reasons, strict=True)]
+    pool = multiprocessing.get_context("fork").Pool(n, initializer=_child)
     try:
-        with multiprocessing.get_context("fork").Pool(n) as pool:
-            solved = dict(zip(todo, pool.map(_solve, todo, chunksize=1), strict=True))
+        solved = dict(zip(todo, pool.map(_solve, todo, chunksize=1), strict=True))
+        pool.close()  # the workers finish and exit on their own
+    except BaseException:
+        pool.terminate()
+        raise
     finally:
+        pool.join()
         _TASKS = []
     return [solved[i] if i in solved else solve_grasp_nlp(*tasks[i], reasons[i]) for i in range(len(tasks))]
