@@ -92,9 +92,16 @@ def test_the_torus_pushes_only_where_the_object_touches_it():
 
 
 def _agree(contacts, com, weight, mu, directions=None):
+    from unittest import mock
+
+    from vine_plan.planning import forces
+
     kw = {} if directions is None else {"directions": directions}
     a = check_contact_forces(contacts, com, np.asarray(weight, float), mu, R_PATCH, **kw)
-    b = _cvxpy_reference(contacts, com, np.asarray(weight, float), mu, R_PATCH, **kw)
+    before = len(_CVXPY_SOLVES)
+    with mock.patch.object(forces, "_solve_socp", _cvxpy_solve_socp):
+        b = check_contact_forces(contacts, com, np.asarray(weight, float), mu, R_PATCH, **kw)
+    assert len(_CVXPY_SOLVES) > before, "the cvxpy statement did not run"
     assert a.holds_weight == b.holds_weight
     assert a.margin_n == pytest.approx(b.margin_n, rel=1e-4, abs=1e-5)
     return a
@@ -132,14 +139,9 @@ def test_real_grasps_agree_with_the_cvxpy_statement_including_pull_out():
 
 # ---- the reference: the same SOCP stated in cvxpy ----------------------------------------
 
-import time  # noqa: E402
-from collections import namedtuple  # noqa: E402
 from functools import lru_cache  # noqa: E402
 
-from vine_plan.models.contact import TOUCH_M, passive_share, torsion_lever  # noqa: E402
-from vine_plan.planning.forces import DIRECTIONS, N_CONTACTS, PULL_OUT, _cross  # noqa: E402
-
-_Ref = namedtuple("_Ref", "holds_weight margin_n status solve_time_ms forces", defaults=((),))
+from vine_plan.planning.forces import DIRECTIONS, N_CONTACTS, PULL_OUT  # noqa: E402
 
 
 @lru_cache(maxsize=1)
@@ -195,79 +197,31 @@ def _problem():
     return prob, params, lam, first
 
 
-def _cvxpy_reference(
-    contacts: list[Contact],
-    com: np.ndarray,
-    weight_n: np.ndarray,
-    friction: float,
-    patch_radius_m: float,
-    directions: tuple[tuple[float, float, float], ...] = (*DIRECTIONS, PULL_OUT),
-) -> _Ref:
-    """Largest extra load the contacts hold in every one of ``directions`` (SOCP, Clarabel).
+_CVXPY_SOLVES: list = []
 
-    The statement of the SOCP in cvxpy, as it shipped before issue 15: the reference the
-    direct Clarabel form is checked against."""
+
+def _cvxpy_solve_socp(geo, caps, m_hi, weight_n, dirs):
+    """One solve of the SOCP as stated in cvxpy (as it shipped before issue 15), with the same
+    inputs and answer as :func:`vine_plan.planning.forces._solve_socp`: the reference the direct
+    conic form is checked against."""
     import cvxpy as cp
 
-    t0 = time.perf_counter()
-    if len(contacts) != N_CONTACTS:
-        raise ValueError(f"{len(contacts)} contacts: expected the two fingers and {RING_SAMPLES} ring samples")
+    _CVXPY_SOLVES.append(1)
     prob, prm, lam, (f0, tau0) = _problem()
-    e = torsion_lever(patch_radius_m)
-    com = np.asarray(com, float)
-    if len(directions) != len(DIRECTIONS) + 1:
-        raise ValueError(f"{len(directions)} directions: expected {len(DIRECTIONS) + 1}")
-    dirs = np.zeros((3, 1 + len(directions)))
-    dirs[:, 1:] = np.array(directions, float).T
-    weight_n = np.asarray(weight_n, float)
-    touching = [c.gap_m <= TOUCH_M for c in contacts]
-    for i, c in enumerate(contacts):
-        n = np.asarray(c.normal, float) / np.linalg.norm(c.normal)
-        prm["proj"][i].value = np.eye(3) - np.outer(n, n)
-        prm["nrm"][i].value = n
-        prm["mu_nrm"][i].value = friction * n
-        prm["arm"][i].value = _cross(np.asarray(c.point, float) - com)
-        prm["tors"][i].value = e * n
+    for i in range(N_CONTACTS):
+        for name in ("proj", "nrm", "mu_nrm", "arm", "tors"):
+            prm[name][i].value = geo[name][i]
     for i in range(2):
-        c = contacts[i]
-        r = np.asarray(c.point, float) - np.asarray(c.base, float)
-        prm["row"][i].value = c.sign * np.array([-r[1], r[0], 0.0])
-    prm["m_lo"].value = np.array([contacts[i].m_active for i in range(2)])
+        prm["row"][i].value = geo["row"][i]
+    prm["m_lo"].value = geo["m_lo"]
     prm["weight"].value = weight_n
     prm["dirs"].value = dirs
-
-    def solve(shares):
-        caps = np.zeros((N_CONTACTS, dirs.shape[1]))
-        for i, c in enumerate(contacts):
-            if touching[i]:
-                caps[i] = [min(c.normal_capacity(sh), 1e3) for sh in shares]
-        prm["cap"].value = caps
-        prm["m_hi"].value = np.array([[contacts[i].moment_range(sh)[1] for sh in shares] for i in range(2)])
-        prob.solve(solver=cp.CLARABEL)
-        return prob.status in ("optimal", "optimal_inaccurate") and lam.value is not None
-
-    # The pivots resist the in-plane part of a load case's total load (weight plus disturbance),
-    # which depends on the margin itself: two fixed-point passes from a disturbance the size of the
-    # weight, each case at least at the weight's share (so that whether the object is held at all
-    # is decided by the weight alone, as in the NLP).
-    w_share = passive_share(weight_n)
-    guess = float(np.linalg.norm(weight_n)) or 1.0
-    try:
-        for _ in range(2):
-            shares = [w_share] + [
-                max(w_share, passive_share(weight_n + guess * dirs[:, j])) for j in range(1, dirs.shape[1])
-            ]
-            ok = solve(shares)
-            if not ok or float(lam.value) <= 0:
-                break
-            guess = float(lam.value)
-    except cp.error.SolverError:
-        return _Ref(False, 0.0, "solver_error", (time.perf_counter() - t0) * 1e3)
-    forces = ()
-    if ok:
-        forces = tuple((np.asarray(f0.value[:, i]).copy(), float(tau0.value[i]) * e) for i in range(N_CONTACTS))
-    margin = float(lam.value) if ok else 0.0
-    return _Ref(ok, margin, prob.status, (time.perf_counter() - t0) * 1e3, forces)
+    prm["cap"].value = caps
+    prm["m_hi"].value = m_hi
+    prob.solve(solver=cp.CLARABEL)
+    if prob.status not in ("optimal", "optimal_inaccurate") or lam.value is None:
+        return prob.status, None
+    return prob.status, (float(lam.value), np.asarray(f0.value).copy(), np.asarray(tau0.value).copy())
 
 
 def test_the_sparse_form_handed_to_clarabel_is_scipys_canonical_csc():

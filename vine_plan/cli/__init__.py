@@ -59,8 +59,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(argparse.Namespace(json=wants_json), "error", str(e), InvalidInputError.exit_code)
     except SystemExit as e:  # --help
         return int(e.code or 0)
+    module, _, name = args.func.rpartition(".")
     try:
-        result, code = getattr(commands, args.func)(args)
+        if module:
+            import importlib
+
+            command = getattr(importlib.import_module(f"vine_plan.cli.{module}"), name)
+        else:
+            command = getattr(commands, name)
+        result, code = command(args)
     except InfeasibleError as e:
         return _fail(args, "infeasible", str(e), e.exit_code, e.reasons)
     except VinePlanError as e:
@@ -71,7 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.json:
             _emit_json({**result, "exit_code": code})
         else:
-            for line in getattr(render, args.func)(result):
+            for line in getattr(render, name)(result):
                 print(line)
             sys.stdout.flush()
     except BrokenPipeError:

@@ -84,7 +84,8 @@ def _parents() -> dict[str, argparse.ArgumentParser]:
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (exposed for tests and docs). Each sub-command's ``func`` is the
-    name of its command in :mod:`vine_plan.cli.commands`."""
+    name of its command in :mod:`vine_plan.cli.commands`, or ``module.name`` for a command in
+    another module of :mod:`vine_plan.cli`; its text is ``name`` in :mod:`vine_plan.cli.render`."""
     pp = _parents()
     p = Parser(prog="vine-plan", description="Plan and execute manipulation for wall-retraction vine robots.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
@@ -206,10 +207,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     ca = sub.add_parser("cache", help="the on-disk cache of built solvers, maps and curves")
     casub = ca.add_subparsers(dest="cache_command", required=True, parser_class=Parser)
-    add(casub, "info", "cache_info", "where the cache is, its entries and their sizes", "json")
-    add(casub, "clear", "cache_clear", "remove every entry", "json")
+    add(casub, "info", "cache_commands.cache_info", "where the cache is, its entries and their sizes", "json")
+    add(casub, "clear", "cache_commands.cache_clear", "remove every entry", "json")
     fill = add(
-        casub, "fill", "cache_fill", "build a robot's grasp solvers and maps into the cache now", "robot", "json"
+        casub,
+        "fill",
+        "cache_commands.cache_fill",
+        "build a robot's grasp solvers and maps into the cache now",
+        "robot",
+        "json",
     )
     fill.add_argument(
         "--no-compile", action="store_true", help="keep the solvers serialized (default: compile them to C with cc)"
