@@ -2,7 +2,7 @@ import os
 import tempfile
 
 # One fresh disk cache for the whole run (and the CLI processes it starts), never the user's.
-os.environ.setdefault("VINE_PLAN_CACHE_DIR", tempfile.mkdtemp(prefix="vine_plan_test_cache_"))
+os.environ.setdefault("VINE_PLAN_CACHE_DIR", tempfile.mkdtemp(prefix="vine_plan_test_cache_"))  # removed at the end
 
 import numpy as np
 import pytest
@@ -26,3 +26,12 @@ def tip_states():
         st.floats(0.2, 0.9),
         st.floats(-0.3, 0.3),
     )
+
+
+def pytest_sessionfinish(session, exitstatus):
+    import shutil
+    from pathlib import Path
+
+    own = Path(os.environ["VINE_PLAN_CACHE_DIR"])
+    if own.name.startswith("vine_plan_test_cache_"):
+        shutil.rmtree(own, ignore_errors=True)
