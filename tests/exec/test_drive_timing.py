@@ -96,6 +96,8 @@ def test_position_mode_gets_one_setpoint_per_sync_and_counts_what_the_drives_saw
         res = ex.run(grasp_plan)
         # the streamed SYNCs, from the first one's bus time to the last one's (the cyclic SYNC resumes a period later)
         seen = sim.sync_periods(since=be.sync_periods.t_first, until=be.sync_periods.t_last + MOTOR_DT / 2)
+        # back on the cyclic sender, the grid continues: no second SYNC in the stream's last period
+        after = sim.sync_periods(since=be.sync_periods.t_last + 1e-4, until=be.sync_periods.t_last + MOTOR_DT / 2)
     finally:
         be.close()
     assert res.succeeded, res.reason
@@ -103,6 +105,7 @@ def test_position_mode_gets_one_setpoint_per_sync_and_counts_what_the_drives_saw
     assert s["drive_mode"] == "position" and {"missed_sync_periods", "doubled_sync_periods"} <= set(s)
     assert s["syncs"] >= len(grasp_plan.motor_counts)
     assert seen["setpoints_missing"] == 0 and seen["setpoints_overwritten"] == 0
+    assert after["syncs"] == 0, "the cyclic SYNC restarted inside the stream's last period"
     # both sides counted periods (the exact host/drive agreement is in benchmarks/executor.py: on this VM a
     # vCPU stall between the host's stamp and the frame's bus time moves SYNCs across periods on one side)
     assert seen["syncs"] >= len(grasp_plan.motor_counts) - 2 and seen["missed"] >= 0 <= s["missed_sync_periods"]

@@ -286,8 +286,16 @@ class CanopenBackend(Backend):
         raise ExecutionError(f"drives did not reach {state} within {timeout} s: {got}")
 
     def _sync(self, cyclic: bool) -> None:
-        """SYNC from the bus's cyclic sender (``cyclic``) or from the streaming loop (position mode)."""
+        """SYNC from the bus's cyclic sender (``cyclic``) or from the streaming loop (position mode).
+
+        Back to the cyclic sender after a stream, the first cyclic SYNC goes out one period after the
+        loop's last (the sender transmits at once when started): the drives' 10 ms grid continues and
+        no period gets a second SYNC."""
         if cyclic and not self._sync_cyclic:
+            last = self.sync_periods.t_last
+            wait = MOTOR_DT if last is None else last + MOTOR_DT - time.monotonic()
+            if last is not None and 0.0 < wait <= MOTOR_DT:
+                time.sleep(wait)
             self.net.sync.start(MOTOR_DT)
         elif not cyclic and self._sync_cyclic:
             self.net.sync.stop()
