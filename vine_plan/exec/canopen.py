@@ -286,11 +286,8 @@ class CanopenBackend(Backend):
         raise ExecutionError(f"drives did not reach {state} within {timeout} s: {got}")
 
     def _sync(self, cyclic: bool) -> None:
-        """SYNC from the bus's cyclic sender (``cyclic``) or from the streaming loop (position mode).
-
-        Back to the cyclic sender after a stream, the first cyclic SYNC goes out one period after the
-        loop's last (the sender transmits at once when started): the drives' 10 ms grid continues and
-        no period gets a second SYNC."""
+        """SYNC from the bus's cyclic sender (``cyclic``) or from the streaming loop (position mode);
+        back on the sender, its first SYNC waits a period after the loop's last (the grid continues)."""
         if cyclic and not self._sync_cyclic:
             last = self.sync_periods.t_last
             wait = MOTOR_DT if last is None else last + MOTOR_DT - time.monotonic()
