@@ -90,14 +90,21 @@ def _read(path: Path) -> bytes | None:
         blob = path.read_bytes()
     except OSError:
         return None
+    payload = _unwrap(blob)
+    if payload is None:
+        log.debug("cache: %s is corrupt; rebuilding it", path)
+        _remove(path)
+    return payload
+
+
+def _unwrap(blob: bytes) -> bytes | None:
+    """The payload of a whole entry (magic, then the SHA-256 of the payload), else None."""
     head = len(MAGIC) + 32
     if (
         len(blob) < head
         or blob[: len(MAGIC)] != MAGIC
         or hashlib.sha256(blob[head:]).digest() != blob[len(MAGIC) : head]
     ):
-        log.debug("cache: %s is corrupt; rebuilding it", path)
-        _remove(path)
         return None
     return blob[head:]
 
@@ -221,9 +228,7 @@ def _valid(path: Path, kind: str, scope: str) -> bool:
     if path.suffix == ".so":  # a compiled library: the SHA-256 its record holds
         rec = entry_path("lib", key, scope)
         try:
-            blob = rec.read_bytes()
-            head = len(MAGIC) + 32
-            ident, value = pickle.loads(blob[head:])
+            ident, value = pickle.loads(_unwrap(rec.read_bytes()))
             return (
                 ident == _ident("lib", key, scope) and value["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
             )
@@ -232,11 +237,8 @@ def _valid(path: Path, kind: str, scope: str) -> bool:
     try:
         if path.stat().st_size > MAX_ENTRY_BYTES:
             return False
-        blob = path.read_bytes()
-        head = len(MAGIC) + 32
-        if blob[: len(MAGIC)] != MAGIC or hashlib.sha256(blob[head:]).digest() != blob[len(MAGIC) : head]:
-            return False
-        return pickle.loads(blob[head:])[0] == _ident(kind, key, scope)
+        payload = _unwrap(path.read_bytes())
+        return payload is not None and pickle.loads(payload)[0] == _ident(kind, key, scope)
     except Exception:  # noqa: BLE001
         return False
 
