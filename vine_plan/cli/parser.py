@@ -221,6 +221,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-compile", action="store_true", help="keep the solvers serialized (default: compile them to C with cc)"
     )
 
+    vw = add(sub, "view", "view_commands.view", "3D viewer of a plan, task or run log, in the browser", "robot", "json")
+    vw.add_argument("source", help="plan (JSON), task (TOML), run log (JSONL) or a recording (.viser)")
+    vw.add_argument("--plan", metavar="FILE", help="a run log's plan, for its object")
+    vw.add_argument("--screenshot", metavar="PNG", help="render one frame in a headless Chromium and exit")
+    vw.add_argument("--at", type=finite, metavar="SECONDS", help="time of the screenshot (default: the end)")
+    vw.add_argument("--record", metavar="FILE.viser", help="write the whole timeline as a replayable recording")
+    vw.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
+    vw.add_argument("--port", type=count(1, 65535), help="port to serve on (default: a free one)")
+    vw.add_argument("--duration", type=positive, metavar="SECONDS", help="serve this long, then exit")
+
     cal = sub.add_parser("calibrate", help="calibrate models from measurements")
     csub = cal.add_subparsers(dest="calibrate_command", required=True, parser_class=Parser)
     cf = add(csub, "finger", "calibrate_finger", "fit a monotone finger model to measured samples", "json")

@@ -92,6 +92,21 @@ def cache_fill(d: dict) -> list[str]:
     return lines
 
 
+def view(d: dict) -> list[str]:
+    """What the viewer showed or wrote."""
+    lines = [f"{d['title']} on {d['robot']}: {d['frames']} frames over {d['duration_s']:.2f} s"]
+    if d["things"]:
+        lines.append("  with " + ", ".join(d["things"]))
+    lines += [f"  note: {n}" for n in d["notes"]]
+    if "screenshot" in d:
+        lines.append(f"screenshot at {d['at_s']:.2f} s written to {d['screenshot']} ({d['width']}x{d['height']})")
+    if "recording" in d:
+        lines.append(f"recording of {d['frames']} frames written to {d['recording']} (replay: vine-plan view FILE)")
+    if "url" in d:
+        lines.append(f"served at {d['url']} for {d['served_s']:.1f} s")
+    return lines
+
+
 def robot_check(d: dict) -> list[str]:
     """Text for ``robot check``."""
     return [f"{d['file']}: valid robot description {d['name']!r} (hash {d['hash']})"]

@@ -1,0 +1,420 @@
+"""What the 3D viewer shows, as plain geometry (no viewer library here, so it is testable alone).
+
+:func:`timeline` turns a plan, a planned task or a run log into frames: the state the motors
+put the robot in (forward kinematics of the streamed travel, paper S5), the pressures, and
+for a run the measured state beside the commanded one, with the run's events.
+:func:`robot_shapes` draws the robot at one state: the base plate and the four wall rollers,
+the body as a tube ruled by its straight wall spans (S12), the distal half-torus (S26–S27),
+the tail (S25), the finger sets as their axes thickened to the finger diameter at the
+pressure (bent as the free shape allows, or as far as the grasp lets them), every camera
+with its view direction and every payload at its membrane position. :func:`object_shapes`
+draws objects, place targets and supports. All in metres, in the base frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vine_plan.models.kinematics import (
+    WALL_AZIMUTHS_RAD,
+    TipState,
+    counts_to_travel,
+    distal_frame_xyz,
+    forward_kinematics,
+    membrane_point,
+    rotate_planar_xyz,
+)
+from vine_plan.models.torus import tool_toroid_angle
+from vine_plan.robot.spec import RobotSpec
+from vine_plan.units import KPA, MM
+
+FPS = 10.0
+"""Frames per second of plan time the viewer steps through."""
+AZIMUTHS = 32
+"""Facets around the body and torus meshes."""
+COLORS = {
+    "body": (222, 222, 210),
+    "measured": (240, 120, 60),
+    "span": (90, 90, 90),
+    "tail": (150, 110, 60),
+    "base": (70, 70, 80),
+    "roller": (40, 40, 45),
+    "finger_set": (40, 120, 220),
+    "camera": (30, 170, 90),
+    "payload": (200, 60, 160),
+    "object": (230, 170, 40),
+    "target": (220, 40, 40),
+    "support": (120, 120, 140),
+}
+
+
+@dataclass
+class Shape:
+    """One thing to draw: a triangle mesh, thick line segments, a sphere, a box or a cylinder."""
+
+    name: str
+    """Scene path (``/robot/body``)."""
+    kind: str
+    """``mesh`` (vertices, faces), ``lines`` (segments (n, 2, 3), thickness), ``sphere``
+    (centre, radius), ``box`` (centre, rotation, size) or ``cylinder`` (centre, rotation,
+    radius, height along the rotation's z)."""
+    color: tuple[int, int, int]
+    data: dict
+    opacity: float | None = None
+
+
+@dataclass
+class Timeline:
+    """Frames of a plan or a run: times, states, pressures, and what happened when."""
+
+    t_s: np.ndarray
+    """Frame times [s], shape (n,)."""
+    states: list[TipState]
+    """Commanded (planned) state per frame."""
+    pressures_pa: list[dict]
+    """Pressure per channel per frame [Pa]."""
+    segments: list[tuple[float, float, str, str]] = field(default_factory=list)
+    """(start, end, kind, note) of every segment [s]."""
+    measured: list[TipState] | None = None
+    """Measured state per frame (run logs)."""
+    events: list[tuple[float, str]] = field(default_factory=list)
+    """(time, what) of a run's events and its end [s]."""
+    fk_residual_mm: float = 0.0
+    """Largest forward-kinematics residual over the frames [mm] (0 for a consistent plan)."""
+
+    def index_at(self, t: float) -> int:
+        """The frame at or just before time ``t`` [s]."""
+        return int(np.clip(np.searchsorted(self.t_s, t + 1e-9, side="right") - 1, 0, len(self.t_s) - 1))
+
+    def segment_at(self, t: float) -> tuple[float, float, str, str] | None:
+        """The segment running at time ``t``."""
+        for s in self.segments:
+            if s[0] - 1e-9 <= t <= s[1] + 1e-9:
+                return s
+        return None
+
+
+def _fk_states(robot: RobotSpec, travel_m: np.ndarray) -> tuple[list[TipState], float]:
+    """States reached from home by each row of travel (5,), warm-started row to row."""
+    home = TipState.home(robot)
+    out, guess, worst = [], None, 0.0
+    for d in travel_m:
+        r = forward_kinematics(robot, home, d, guess)
+        out.append(r.state)
+        guess = r.state
+        worst = max(worst, r.residual_m)
+    return out, worst / MM
+
+
+def _frame_times(duration_s: float, fps: float) -> np.ndarray:
+    n = max(math.floor(duration_s * fps + 1e-9), 0)
+    t = np.arange(n + 1) / fps
+    return t if t[-1] >= duration_s - 1e-9 else np.append(t, duration_s)
+
+
+def plan_timeline(robot: RobotSpec, plan, fps: float = FPS) -> Timeline:
+    """Frames of a plan: the state its motor setpoints put the robot in, at ``fps``."""
+    t = _frame_times(plan.duration_s, fps)
+    idx = np.clip(np.searchsorted(plan.motor_t_s, t - 1e-9), 0, len(plan.motor_t_s) - 1)
+    states, resid = _fk_states(robot, plan.motor_travel_mm[idx] * MM)
+    pressures = [
+        {
+            ch: float(np.interp(ti, plan.pressure_t_s, plan.pressure_kpa[:, k])) * KPA
+            for k, ch in enumerate(plan.pressure_channels)
+        }
+        for ti in t
+    ]
+    segs = [(s.t_start_s, s.t_start_s + s.duration_s, s.kind, s.note) for s in plan.segments]
+    return Timeline(t, states, pressures, segs, fk_residual_mm=resid)
+
+
+def run_timeline(robot: RobotSpec, records: list[dict], fps: float = FPS) -> Timeline:
+    """Frames of a run log: commanded and measured states from the drives' counts, measured
+    pressures, and the run's events and end (``summary``) on the timeline."""
+    from vine_plan.errors import InvalidInputError
+
+    ticks = [r for r in records if r.get("type") == "tick"]
+    if not ticks:
+        raise InvalidInputError("run log: no tick records (a log written by `vine-plan run --log`)")
+    tt = np.array([float(r["t"]) for r in ticks])
+    t = _frame_times(float(tt[-1]), fps)
+    idx = np.clip(np.searchsorted(tt, t - 1e-9), 0, len(ticks) - 1)
+    cmd = np.array([counts_to_travel(robot, np.asarray(ticks[i]["cmd"], float)) for i in idx])
+    meas = np.array([counts_to_travel(robot, np.asarray(ticks[i]["meas"], float)) for i in idx])
+    states, r1 = _fk_states(robot, cmd)
+    measured, _ = _fk_states(robot, meas)
+    pressures = [{ch: float(v) * KPA for ch, v in ticks[i].get("p_meas_kpa", {}).items()} for i in idx]
+    events, segs, seg_start = [], [], 0.0
+    for r in records:
+        if r.get("type") == "event":
+            label = r.get("event", "event") + "".join(
+                f" {r[k]}" for k in ("kind", "fault", "axis", "reason") if isinstance(r.get(k), str)
+            )
+            events.append((float(r.get("t_s", 0.0)), label))
+            if r.get("event") == "segment_done":
+                segs.append((seg_start, float(r["t_s"]), str(r.get("kind", "")), ""))
+                seg_start = float(r["t_s"])
+        elif r.get("type") == "summary":
+            events.append((float(r.get("t_s", tt[-1])), f"end: {r.get('status', '')} {r.get('reason', '')}".strip()))
+    return Timeline(t, states, pressures, segs, measured=measured, events=events, fk_residual_mm=r1)
+
+
+def _frame_of(state: TipState, robot: RobotSpec):
+    p = np.asarray(state.tip_m, float)
+    nx, ny, nz, _ = distal_frame_xyz(*map(float, p))
+    n = np.array([nx, ny, nz])
+    return p - robot.torus_radius_m * n, n
+
+
+def _grid_faces(rows: int, cols: int, closed: bool = True) -> np.ndarray:
+    """Triangles of a (rows × cols) vertex grid, wrapping around the columns."""
+    faces = []
+    for i in range(rows - 1):
+        for j in range(cols if closed else cols - 1):
+            a, b = i * cols + j, i * cols + (j + 1) % cols
+            c, d = a + cols, b + cols
+            faces += [(a, b, d), (a, d, c)]
+    return np.array(faces, dtype=np.uint32)
+
+
+def _ring(robot: RobotSpec, n: np.ndarray, phis: np.ndarray) -> np.ndarray:
+    """Points at the body radius around the distal plane of tip direction ``n``, relative to G."""
+    rb = robot.body_radius_m
+    return np.array([rotate_planar_xyz(*n, rb * math.cos(f), rb * math.sin(f)) for f in phis])
+
+
+def robot_shapes(
+    robot: RobotSpec, state: TipState, pressures_pa: dict, prefix: str = "/robot", measured: bool = False
+) -> list[Shape]:
+    """The robot at one state and set of pressures (see the module docstring)."""
+    g, n = _frame_of(state, robot)
+    rb, rt = robot.body_radius_m, robot.torus_radius_m
+    phis = np.linspace(0.0, 2 * math.pi, AZIMUTHS, endpoint=False)
+    base_ring = np.column_stack([rb * np.cos(phis), rb * np.sin(phis), np.zeros(AZIMUTHS)])
+    tip_ring = g + _ring(robot, n, phis)
+    s = np.linspace(0.0, 1.0, 8)[:, None, None]
+    tube = (1 - s) * base_ring + s * tip_ring  # ruled by straight wall lines (S12)
+    body_color = COLORS["measured"] if measured else COLORS["body"]
+    opacity = 0.45 if measured else 0.6
+    out = [
+        Shape(
+            f"{prefix}/body",
+            "mesh",
+            body_color,
+            {"vertices": tube.reshape(-1, 3), "faces": _grid_faces(8, AZIMUTHS)},
+            opacity,
+        )
+    ]
+    # distal half-torus: toroid angle 0 (inner, where the tail enters) to 180 deg (outer equator)
+    th = np.linspace(0.0, math.pi, 13)
+    rc = _ring(robot, n, phis)
+    tor = g + 0.5 * rc[None] + rt * (-np.cos(th)[:, None, None] * rc[None] / rb + np.sin(th)[:, None, None] * n)
+    out.append(
+        Shape(
+            f"{prefix}/torus",
+            "mesh",
+            body_color,
+            {"vertices": tor.reshape(-1, 3), "faces": _grid_faces(13, AZIMUTHS)},
+            opacity,
+        )
+    )
+    walls = np.array(
+        [[[rb * math.cos(f), rb * math.sin(f), 0.0], g + _ring(robot, n, np.array([f]))[0]] for f in WALL_AZIMUTHS_RAD]
+    )
+    out.append(Shape(f"{prefix}/wall_spans", "lines", COLORS["span"], {"segments": walls, "thickness": 0.003}))
+    tail = np.array([[np.asarray(robot.tail_anchor_m, float), g]])
+    out.append(Shape(f"{prefix}/tail", "lines", COLORS["tail"], {"segments": tail, "thickness": 0.004}))
+    if not measured:
+        out.append(
+            Shape(
+                "/base/plate",
+                "cylinder",
+                COLORS["base"],
+                {"center": (0.0, 0.0, -0.006), "rotation": np.eye(3), "radius": rb * 1.6, "height": 0.01},
+            )
+        )
+        for i, f in enumerate(WALL_AZIMUTHS_RAD, start=1):
+            rot = _rotation_to(np.array([-math.sin(f), math.cos(f), 0.0]))
+            c = ((rb + 0.022) * math.cos(f), (rb + 0.022) * math.sin(f), 0.022)
+            out.append(
+                Shape(
+                    f"/base/roller_w{i}",
+                    "cylinder",
+                    COLORS["roller"],
+                    {"center": c, "rotation": rot, "radius": 0.022, "height": 0.06},
+                )
+            )
+    out += tool_shapes(robot, state, pressures_pa, prefix)
+    return out
+
+
+def _rotation_to(z: np.ndarray) -> np.ndarray:
+    """A rotation whose third column is the unit vector ``z``."""
+    z = z / np.linalg.norm(z)
+    a = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(a, z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def _polyline(points: np.ndarray) -> np.ndarray:
+    return np.stack([points[:-1], points[1:]], axis=1)
+
+
+def tool_shapes(
+    robot: RobotSpec, state: TipState, pressures_pa: dict, prefix: str = "/robot", bending: dict | None = None
+) -> list[Shape]:
+    """Every tool at its membrane position: finger sets on the torus as thickened axes at their
+    pressure (``bending``: a set's bending where an object blocks it [rad]), elsewhere as a
+    marker; cameras with their view direction; payloads as spheres of their size."""
+    from vine_plan.models.camera import view_direction
+    from vine_plan.models.fingers import finger_of
+
+    out = []
+    for tool in robot.tools:
+        theta = float(tool_toroid_angle(robot, tool, state.zeta_m))
+        on_torus = 0.0 <= theta <= math.pi
+        where = membrane_point(robot, state, float(state.zeta_m) + tool.material_m, tool.azimuth_rad)
+        name = f"{prefix}/tools/{tool.name}"
+        if tool.kind == "finger_set":
+            design = finger_of(robot, tool.name)
+            p = float(pressures_pa.get(tool.pressure_channel, 0.0))
+            lines = finger_lines(robot, state, tool.name, p, (bending or {}).get(tool.name))
+            if lines is not None:
+                segs = np.concatenate([_polyline(c) for c in lines])
+                # limp below 10 kPa (paper, Stowable pleated fingers): drawn thin
+                thick = design.thickness_m if p >= 10 * KPA else design.thickness_m / 3
+                out.append(Shape(name, "lines", COLORS["finger_set"], {"segments": segs, "thickness": thick}))
+            else:
+                other = membrane_point(robot, state, float(state.zeta_m) + tool.material_m, tool.azimuth_rad + math.pi)
+                for k, q in enumerate((where, other)):
+                    out.append(
+                        Shape(
+                            f"{name}/stowed_{k}",
+                            "sphere",
+                            COLORS["finger_set"],
+                            {"center": q, "radius": design.thickness_m / 2},
+                        )
+                    )
+        elif tool.kind == "camera":
+            out.append(Shape(f"{name}/body", "sphere", COLORS["camera"], {"center": where, "radius": 0.008}))
+            if on_torus:
+                d, _ = view_direction(robot, state, tool.name)
+                out.append(
+                    Shape(
+                        f"{name}/view",
+                        "lines",
+                        COLORS["camera"],
+                        {"segments": np.array([[where, where + 0.08 * d]]), "thickness": 0.003},
+                    )
+                )
+        else:
+            out.append(
+                Shape(name, "sphere", COLORS["payload"], {"center": where, "radius": max(tool.size_m / 2, 0.005)})
+            )
+    return out
+
+
+def finger_lines(
+    robot: RobotSpec, state: TipState, finger_set: str, pressure_pa: float, bending_rad: float | None = None
+):
+    """The axes of a finger set's two fingers, shape (2, n, 3) [m]: on the torus as the model
+    bends them; inflated on the outer wall (a brace) straight out from the wall; else None
+    (stowed: limp on the tail or the wall)."""
+    from vine_plan.models.contact import finger_set_pose
+    from vine_plan.models.fingers import finger_of
+    from vine_plan.models.membrane import tool_region
+
+    tool = robot.tool(finger_set)
+    theta = float(tool_toroid_angle(robot, tool, state.zeta_m))
+    if 0.0 <= theta <= math.pi:
+        if bending_rad is not None:  # blocked by the object: never beyond the free shape of the pressure
+            bending_rad = min(bending_rad, float(finger_of(robot, finger_set).bending(pressure_pa)))
+        return finger_set_pose(robot, state, finger_set, pressure_pa, 24, bending_rad).centerlines_m
+    offset = float(state.zeta_m) + tool.material_m
+    if pressure_pa < 10 * KPA or tool_region(robot, state, offset, tool.azimuth_rad) != "wall":
+        return None
+    length = finger_of(robot, finger_set).length_m
+    out = []
+    for az in (tool.azimuth_rad, tool.azimuth_rad + math.pi):
+        base = membrane_point(robot, state, offset, az)
+        out_dir = np.array([base[0], base[1], 0.0])
+        out_dir /= np.linalg.norm(out_dir) or 1.0
+        out.append(base + np.linspace(0.0, length, 24)[:, None] * out_dir)
+    return np.array(out)
+
+
+@dataclass
+class Thing:
+    """An object, support or target in the scene, and when (if ever) it rides with the tip."""
+
+    shape: Shape
+    carried: tuple[float, float] | None = None
+    """(from, to) [s]: while carried it moves with the tip; after ``to`` it stays where it was put."""
+
+
+def object_shape(name: str, geo: dict, opacity: float | None = None, color=COLORS["object"]) -> Shape:
+    """A grasp object from its geometry (mm, as in a grasp plan's summary ``geometry.object``)."""
+    c = np.asarray(geo["center_mm"], float) * MM
+    axis = np.asarray(geo.get("axis", (0.0, 0.0, 1.0)), float)
+    if geo["shape"] == "sphere":
+        return Shape(name, "sphere", color, {"center": c, "radius": geo["diameter_mm"] * MM / 2}, opacity)
+    if geo["shape"] == "cylinder":
+        d = {
+            "center": c,
+            "rotation": _rotation_to(axis),
+            "radius": geo["diameter_mm"] * MM / 2,
+            "height": geo["length_mm"] * MM,
+        }
+        return Shape(name, "cylinder", color, d, opacity)
+    rot = np.asarray(geo["edges"], float).T if "edges" in geo else _rotation_to(axis)
+    return Shape(
+        name, "box", color, {"center": c, "rotation": rot, "size": np.asarray(geo["size_mm"], float) * MM}, opacity
+    )
+
+
+def object_geometry(obj) -> dict:
+    """The viewer's geometry of an :class:`~vine_plan.models.objects.ObjectSpec` (mm)."""
+    geo = {"shape": obj.shape, "center_mm": (np.asarray(obj.position_m) / MM).tolist(), "axis": list(obj.axis)}
+    if obj.shape == "box":
+        geo["size_mm"] = [d / MM for d in obj.dims_m]
+        geo["edges"] = np.asarray(obj.frame()).tolist()
+    else:
+        geo["diameter_mm"] = obj.dims_m[0] / MM
+        if obj.shape == "cylinder":
+            geo["length_mm"] = obj.dims_m[1] / MM
+    return geo
+
+
+def closed_interval(segments: list[tuple[float, float, str, str]]) -> tuple[float, float] | None:
+    """When the fingers are on an object: from the start of the inflation on it to the end of
+    the release (they bend only as far as the grasp lets them)."""
+    start = end = None
+    for t0, t1, kind, note in segments:
+        if start is None and (kind == "inflate" or ("(grasp)" in kind and note.startswith("inflate"))):
+            start = t0
+        if start is not None and (kind == "release" or "(release)" in kind):
+            end = t1
+    return None if start is None else (start, end if end is not None else math.inf)
+
+
+def carried_interval(segments: list[tuple[float, float, str, str]]) -> tuple[float, float] | None:
+    """When an object is held: from the end of the fingers' inflation on it (``inflate``, or the
+    grasp step of a task) to the start of the release."""
+    start = end = None
+    for t0, t1, kind, note in segments:
+        if kind == "inflate" or ("(grasp)" in kind and note.startswith("inflate")):
+            start = t1
+        if start is not None and end is None and (kind == "release" or "(release)" in kind):
+            end = t0
+    return None if start is None else (start, end if end is not None else math.inf)
+
+
+def moved(shape: Shape, offset: np.ndarray) -> Shape:
+    """The same shape translated by ``offset`` [m]."""
+    d = dict(shape.data)
+    d["center"] = np.asarray(d["center"], float) + offset
+    return Shape(shape.name, shape.kind, shape.color, d, shape.opacity)

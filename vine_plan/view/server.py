@@ -1,0 +1,380 @@
+"""The 3D viewer on viser: a local server, a scene per frame, a timeline slider and play.
+
+:class:`Viewer` serves a :class:`~vine_plan.view.sources.ViewSource`; :func:`screenshot`
+renders one frame in a headless Chromium without a person; :func:`record` writes a
+``.viser`` file of the whole timeline, which :func:`replay` serves offline with viser's own
+client (``?playbackPath=``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import http.server
+import io
+import logging
+import math
+import socket
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vine_plan.errors import InvalidInputError
+from vine_plan.io import atomic_write_bytes
+from vine_plan.units import KPA, MM
+from vine_plan.view.scene import Shape, robot_shapes
+from vine_plan.view.sources import ViewSource, carry_offset
+
+CONNECT_TIMEOUT_S = 90.0
+"""How long a screenshot waits for the headless browser to load the page [s]."""
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free on ``host`` now."""
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def _quat(rot: np.ndarray) -> np.ndarray:
+    import viser.transforms as tf
+
+    return tf.SO3.from_matrix(np.asarray(rot, float)).wxyz
+
+
+def _cylinder_mesh(d: dict, n: int = 32) -> tuple[np.ndarray, np.ndarray]:
+    """A closed cylinder along the third column of ``rotation``, as vertices and faces."""
+    rot, c, r, h = np.asarray(d["rotation"], float), np.asarray(d["center"], float), d["radius"], d["height"]
+    a = np.linspace(0, 2 * math.pi, n, endpoint=False)
+    ring = np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros(n)])
+    local = np.vstack([ring - [0, 0, h / 2], ring + np.array([0, 0, h / 2]), [[0, 0, -h / 2], [0, 0, h / 2]]])
+    faces = []
+    for j in range(n):
+        k = (j + 1) % n
+        faces += [(j, k, n + k), (j, n + k, n + j), (2 * n, k, j), (2 * n + 1, n + j, n + k)]
+    return c + local @ rot.T, np.array(faces, dtype=np.uint32)
+
+
+def _box_mesh(d: dict) -> tuple[np.ndarray, np.ndarray]:
+    rot, c, s = np.asarray(d["rotation"], float), np.asarray(d["center"], float), np.asarray(d["size"], float)
+    corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)]) * s
+    faces = [
+        (0, 1, 3),
+        (0, 3, 2),
+        (4, 6, 7),
+        (4, 7, 5),
+        (0, 4, 5),
+        (0, 5, 1),
+        (2, 3, 7),
+        (2, 7, 6),
+        (0, 2, 6),
+        (0, 6, 4),
+        (1, 5, 7),
+        (1, 7, 3),
+    ]
+    return c + corners @ rot.T, np.array(faces, dtype=np.uint32)
+
+
+class Viewer:
+    """A viser server showing one source; ``show(t)`` puts the scene at time ``t`` [s]."""
+
+    def __init__(self, src: ViewSource, host: str = "127.0.0.1", port: int | None = None) -> None:
+        import viser
+
+        logging.getLogger("websockets").setLevel(logging.CRITICAL)  # a browser that goes away is not an error
+        self.src = src
+        self.port = port or free_port(host)
+        self.host = host
+        with contextlib.redirect_stdout(io.StringIO()):  # viser's banner: stdout is the result's (--json)
+            self.server = viser.ViserServer(host=host, port=self.port, verbose=False)
+        self.server.scene.set_up_direction("+z")
+        self.camera = framing(src)
+        self.server.initial_camera.position = tuple(self.camera[0])
+        self.server.initial_camera.look_at = tuple(self.camera[1])
+        self.server.initial_camera.up = (0.0, 0.0, 1.0)
+        # lights of our own, none fetched or decoded asynchronously: a screenshot is lit at once
+        self.server.scene.configure_environment_map(None)
+        self.server.scene.add_light_ambient("/lights/ambient", intensity=0.9)
+        self.server.scene.add_light_directional("/lights/key", intensity=1.8, position=(1.0, -1.5, 2.5))
+        self.server.scene.add_light_directional("/lights/fill", intensity=0.6, position=(-1.5, 1.0, 1.0))
+        self.server.scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1, plane="xy")
+        self.handles: dict[str, object] = {}
+        self.t_s = 0.0
+        self._lock = threading.Lock()
+        self._gui()
+        self.show(0.0)
+
+    @property
+    def url(self) -> str:
+        """Where the viewer is served."""
+        return f"http://{self.host}:{self.port}/"
+
+    def _gui(self) -> None:
+        gui, tl = self.server.gui, self.src.timeline
+        gui.add_markdown(f"**{self.src.title}** ({self.src.robot.name})")
+        self.slider = gui.add_slider(
+            "time [s]",
+            min=0.0,
+            max=float(tl.t_s[-1]) or 1e-3,
+            step=float(np.min(np.diff(tl.t_s))) if len(tl.t_s) > 1 else 0.1,
+            initial_value=0.0,
+        )
+        self.playing = gui.add_checkbox("play", initial_value=False)
+        self.speed = gui.add_dropdown("speed", ("0.5x", "1x", "2x", "5x"), initial_value="1x")
+        self.info = gui.add_markdown("")
+        if tl.events:
+            gui.add_markdown("**events**\n\n" + "\n".join(f"- {t:.2f} s: {what}" for t, what in tl.events[:60]))
+        for note in self.src.notes:
+            gui.add_markdown(f"*{note}*")
+        self.slider.on_update(lambda _: self.show(float(self.slider.value)))
+        threading.Thread(target=self._play, daemon=True).start()
+
+    def _play(self) -> None:
+        last = time.monotonic()
+        while True:
+            time.sleep(0.05)
+            now = time.monotonic()
+            if self.playing.value:
+                end = float(self.src.timeline.t_s[-1])
+                t = self.slider.value + (now - last) * float(self.speed.value.rstrip("x"))
+                self.slider.value = 0.0 if t > end else t
+            last = now
+
+    def _put(self, shape: Shape) -> None:
+        """Add a shape, or move the one of that name (viser updates props in place)."""
+        sc, d, h = self.server.scene, shape.data, self.handles.get(shape.name)
+        if shape.kind in ("cylinder", "box"):
+            v, f = _cylinder_mesh(d) if shape.kind == "cylinder" else _box_mesh(d)
+            shape = Shape(shape.name, "mesh", shape.color, {"vertices": v, "faces": f}, shape.opacity)
+            d = shape.data
+        if h is not None and getattr(h, "_vp_kind", None) == shape.kind:
+            if shape.kind == "mesh":
+                h.vertices = np.asarray(d["vertices"], np.float32)
+            elif shape.kind == "lines":
+                h.points = np.asarray(d["segments"], np.float32)
+                h.thickness = float(d["thickness"])
+            else:
+                h.position = tuple(np.asarray(d["center"], float))
+            h.visible = True
+            return
+        if shape.kind == "mesh":
+            h = sc.add_mesh_simple(
+                shape.name, d["vertices"], d["faces"], color=shape.color, opacity=shape.opacity, side="double"
+            )
+        elif shape.kind == "lines":
+            h = sc.add_line_segments(
+                shape.name, np.asarray(d["segments"], np.float32), colors=shape.color, thickness=float(d["thickness"])
+            )
+        else:
+            h = sc.add_icosphere(
+                shape.name,
+                radius=float(d["radius"]),
+                color=shape.color,
+                opacity=shape.opacity,
+                position=tuple(np.asarray(d["center"], float)),
+            )
+        h._vp_kind = shape.kind
+        self.handles[shape.name] = h
+
+    def shapes_at(self, t: float) -> list[Shape]:
+        """Everything in the scene at time ``t`` [s]."""
+        from vine_plan.view.scene import moved, tool_shapes
+
+        src, tl = self.src, self.src.timeline
+        i = tl.index_at(t)
+        state, p = tl.states[i], tl.pressures_pa[i]
+        out = robot_shapes(src.robot, state, p)
+        if src.bending_rad and src.on_object(t):  # on the object the fingers bend only as far as the grasp
+            out = [s for s in out if "/tools/" not in s.name] + tool_shapes(
+                src.robot, state, p, bending=src.bending_rad
+            )
+        if tl.measured is not None:
+            out += robot_shapes(src.robot, tl.measured[i], p, prefix="/measured", measured=True)
+        out += [moved(th.shape, carry_offset(src, th, t)) for th in src.things]
+        return out
+
+    def show(self, t: float) -> None:
+        """Put the scene at time ``t`` [s]."""
+        with self._lock:
+            tl = self.src.timeline
+            t = float(np.clip(t, 0.0, tl.t_s[-1]))
+            self.t_s = t
+            shapes = self.shapes_at(t)
+            names = {s.name for s in shapes}
+            with self.server.atomic():
+                for s in shapes:
+                    self._put(s)
+                for name, h in self.handles.items():
+                    if name not in names:
+                        h.visible = False
+            self.info.content = self._info(t)
+
+    def _info(self, t: float) -> str:
+        tl, robot = self.src.timeline, self.src.robot
+        i = tl.index_at(t)
+        st = tl.states[i]
+        seg = tl.segment_at(t)
+        lines = [
+            f"**t = {t:.2f} s** of {tl.t_s[-1]:.2f} s",
+            f"segment: {seg[2]}" + (f" — {seg[3]}" if seg and seg[3] else "") if seg else "segment: —",
+            "tip [mm]: " + ", ".join(f"{v / MM:.1f}" for v in st.tip_m) + f"; ζ {st.zeta_m / MM:.1f} mm",
+            "pressures [kPa]: " + ", ".join(f"{ch} {p / KPA:.1f}" for ch, p in tl.pressures_pa[i].items()),
+        ]
+        if tl.measured is not None:
+            err = np.linalg.norm(np.asarray(tl.measured[i].tip_m) - np.asarray(st.tip_m)) / MM
+            lines.append(f"measured tip off the commanded by {err:.2f} mm (orange: measured)")
+            past = [w for te, w in tl.events if te <= t + 1e-9]
+            if past:
+                lines.append(f"last event: {past[-1]}")
+        del robot
+        return "\n\n".join(lines)
+
+    def wait_for_client(self, timeout_s: float = CONNECT_TIMEOUT_S):
+        """The first browser client to connect (InvalidInputError after ``timeout_s``)."""
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout_s:
+            clients = self.server.get_clients()
+            if clients:
+                return next(iter(clients.values()))
+            time.sleep(0.05)
+        raise InvalidInputError(f"view: no browser connected to {self.url} within {timeout_s:.0f} s")
+
+    def render(self, client, width: int = 1280, height: int = 800) -> np.ndarray:
+        """What ``client`` shows now, as RGB on white, shape (height, width, 3)."""
+        client.flush()
+        time.sleep(0.3)  # the browser applies the last messages before it renders
+        img = client.get_render(
+            height,
+            width,
+            position=self.camera[0],
+            wxyz=_look_quat(*self.camera),
+            fov=math.radians(50),
+            transport_format="png",
+            timeout=60.0,
+        )
+        rgb, alpha = img[..., :3].astype(float), img[..., 3:4].astype(float) / 255.0
+        return (rgb * alpha + 255.0 * (1 - alpha)).astype(np.uint8)
+
+    def stop(self) -> None:
+        """Stop the server."""
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.server.stop()
+
+
+def framing(src: ViewSource) -> tuple[np.ndarray, np.ndarray]:
+    """Camera position and target that frame the robot over the whole timeline and its things."""
+    pts = [np.asarray(st.tip_m, float) for st in src.timeline.states]
+    pts += [np.asarray(th.shape.data["center"], float) for th in src.things]
+    rb = src.robot.body_radius_m
+    pts += [np.array([x, y, 0.0]) for x in (-2 * rb, 2 * rb) for y in (-2 * rb, 2 * rb)]
+    pts = np.array(pts)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    target = (lo + hi) / 2
+    size = max(float(np.linalg.norm(hi - lo)), 0.3)
+    view = np.array([1.0, -1.2, 0.55])
+    return target + view / np.linalg.norm(view) * size * 1.25, target
+
+
+def _look_quat(position: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Camera orientation (OpenCV convention: +z forward, +y down) looking from ``position``
+    at ``target`` with +z up in the world."""
+    fwd = np.asarray(target, float) - np.asarray(position, float)
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    down = np.cross(fwd, right)
+    return _quat(np.column_stack([right, down, fwd]))
+
+
+def save_png(img: np.ndarray, path: str | Path) -> Path:
+    """Write an image atomically as PNG."""
+    import imageio.v3 as iio
+
+    return atomic_write_bytes(path, iio.imwrite("<bytes>", img, extension=".png"))
+
+
+def screenshot(
+    src: ViewSource, path: str | Path, at_s: float | None = None, width: int = 1280, height: int = 800
+) -> dict:
+    """Render one frame (``at_s``, default the end) in a headless Chromium to a PNG."""
+    from vine_plan.view.browser import Browser
+
+    end = float(src.timeline.t_s[-1])
+    t = end if at_s is None else at_s
+    if not math.isfinite(t) or not 0.0 <= t <= end + 1e-9:
+        raise InvalidInputError(f"view: --at = {at_s!r} s: must be within 0-{end:.2f} s (the timeline)")
+    viewer = Viewer(src)
+    try:
+        with Browser(viewer.url, width, height):
+            client = viewer.wait_for_client()
+            viewer.show(t)
+            img = viewer.render(client, width, height)
+    finally:
+        viewer.stop()
+    save_png(img, path)
+    return {
+        "screenshot": str(path),
+        "at_s": round(t, 3),
+        "width": width,
+        "height": height,
+        "nonblank_fraction": round(nonblank(img), 4),
+    }
+
+
+def nonblank(img: np.ndarray) -> float:
+    """Fraction of pixels that are not the white background."""
+    return float(np.mean(np.any(img < 245, axis=-1)))
+
+
+def record(src: ViewSource, path: str | Path, speed: float = 1.0) -> dict:
+    """Write the whole timeline as a ``.viser`` recording (replay: ``vine-plan view FILE.viser``)."""
+    viewer = Viewer(src)
+    try:
+        ser = viewer.server.get_scene_serializer()
+        tl = src.timeline
+        for k, t in enumerate(tl.t_s):
+            viewer.show(float(t))
+            if k + 1 < len(tl.t_s):
+                ser.insert_sleep(float(tl.t_s[k + 1] - t) / speed)
+        data = ser.serialize()
+    finally:
+        viewer.stop()
+    atomic_write_bytes(path, data)
+    return {
+        "recording": str(path),
+        "frames": len(tl.t_s),
+        "bytes": len(data),
+        "duration_s": round(float(tl.t_s[-1]), 3),
+    }
+
+
+def replay(path: str | Path, host: str = "127.0.0.1", port: int | None = None):
+    """Serve viser's client and a recording over HTTP, offline; returns (server, url)."""
+    import viser
+
+    build = Path(viser.__file__).parent / "client" / "build"
+    if not (build / "index.html").is_file():
+        raise InvalidInputError(f"view: viser's client is not installed ({build})")
+    rec = Path(path).resolve()
+
+    class Handler(http.server.SimpleHTTPRequestHandler):
+        def translate_path(self, p: str) -> str:
+            if p.split("?")[0] == "/recording.viser":
+                return str(rec)
+            return super().translate_path(p)
+
+        def log_message(self, *a) -> None:
+            pass
+
+    class Server(http.server.ThreadingHTTPServer):
+        daemon_threads = True
+
+        def handle_error(self, request, client_address) -> None:  # a browser that goes away
+            pass
+
+    port = port or free_port(host)
+    httpd = Server((host, port), functools.partial(Handler, directory=str(build)))
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    return httpd, f"http://{host}:{port}/?playbackPath=/recording.viser"

@@ -1,0 +1,211 @@
+"""What `vine-plan view` opens: a plan file, a task file (planned here) or a run log.
+
+Each becomes a :class:`ViewSource`: the robot, the frames (:mod:`vine_plan.view.scene`), and
+the things around it: the grasped object (carried with the tip between the inflation on it
+and the release), place targets, and the support a finger braces on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vine_plan.errors import InvalidInputError
+from vine_plan.robot.spec import RobotSpec
+from vine_plan.units import DEG, MM
+from vine_plan.view.scene import (
+    COLORS,
+    Shape,
+    Thing,
+    Timeline,
+    carried_interval,
+    closed_interval,
+    object_geometry,
+    object_shape,
+)
+
+SUFFIXES = {".json": "plan", ".toml": "task", ".jsonl": "run", ".viser": "recording"}
+
+
+@dataclass
+class ViewSource:
+    """Everything one view shows."""
+
+    title: str
+    kind: str
+    """``plan``, ``task`` or ``run``."""
+    robot: RobotSpec
+    timeline: Timeline
+    things: list[Thing] = field(default_factory=list)
+    bending_rad: dict = field(default_factory=dict)
+    """Bending of a finger set on the object [rad] (the grasp's), while it is closed on it."""
+    closed: tuple[float, float] | None = None
+    """(from, to) [s]: the fingers are on the object (inflation to release)."""
+    notes: list[str] = field(default_factory=list)
+    """What the view could not show, and why."""
+
+    def on_object(self, t: float) -> bool:
+        """Whether the fingers are closed on the object at time ``t``."""
+        return self.closed is not None and self.closed[0] <= t <= self.closed[1]
+
+
+def source_kind(path: str | Path) -> str:
+    """What a file is, by its suffix; a one-line error for anything else."""
+    kind = SUFFIXES.get(Path(path).suffix.lower())
+    if kind is None:
+        allowed = ", ".join(f"{s} ({k})" for s, k in SUFFIXES.items())
+        raise InvalidInputError(f"view: {path}: unknown file type {Path(path).suffix!r}; allowed: {allowed}")
+    if not Path(path).is_file():
+        raise InvalidInputError(f"view: {path}: no such file")
+    return kind
+
+
+def load_source(
+    path: str | Path, robot: RobotSpec | None = None, plan_path: str | Path | None = None, fps: float = 10.0
+) -> ViewSource:
+    """The view of a plan (``.json``), a task (``.toml``, planned now) or a run log (``.jsonl``;
+    ``plan_path`` adds the plan's object)."""
+    from vine_plan.robot import default_robot
+
+    kind = source_kind(path)
+    if kind == "recording":
+        raise InvalidInputError(f"view: {path}: a recording is replayed as it is (no --screenshot or --record)")
+    if plan_path is not None and kind != "run":
+        raise InvalidInputError(f"view: --plan {plan_path}: only a run log takes the plan it ran")
+    if kind == "task":
+        return _task_source(path, robot)
+    robot = robot or default_robot()
+    if kind == "plan":
+        plan = _plan(path, robot)
+        return _plan_source(robot, plan, Path(path).name, fps)
+    from vine_plan.exec.telemetry import read_log
+    from vine_plan.view.scene import run_timeline
+
+    src = ViewSource(f"run {Path(path).name}", "run", robot, run_timeline(robot, read_log(path), fps))
+    if plan_path is None:
+        src.notes.append("no object: give --plan PLAN.json to show the plan's object")
+    else:
+        planned = _plan_source(robot, _plan(plan_path, robot), Path(plan_path).name, fps)
+        src.things, src.bending_rad, src.closed = planned.things, planned.bending_rad, planned.closed
+        src.timeline.segments = src.timeline.segments or planned.timeline.segments
+    return src
+
+
+def _plan(path, robot: RobotSpec):
+    from vine_plan.plan import check_plan_robot, load_plan
+
+    plan = load_plan(path)
+    check_plan_robot(plan, robot, str(path))
+    return plan
+
+
+def _plan_source(robot: RobotSpec, plan, name: str, fps: float) -> ViewSource:
+    from vine_plan.view.scene import plan_timeline
+
+    tl = plan_timeline(robot, plan, fps)
+    src = ViewSource(f"{plan.kind} plan {name}", "plan", robot, tl)
+    s = plan.summary or {}
+    geo = (s.get("geometry") or {}).get("object")
+    held = carried_interval(tl.segments)
+    if geo:
+        src.things.append(Thing(object_shape("/things/object", geo), held))
+        if s.get("finger_set") and s.get("bending_deg") is not None:
+            src.bending_rad[s["finger_set"]] = float(s["bending_deg"]) * DEG
+            src.closed = closed_interval(tl.segments)
+    elif plan.kind == "task" and any(st.get("kind") == "grasp" for st in s.get("steps", ())):
+        src.notes.append("a task plan does not store its objects: view the task file to see them")
+    for step in s.get("steps", ()):
+        if step.get("kind") == "brace" and "support_mm" in step:
+            src.things.append(_support(robot, tl, int(step["step"])))
+    return src
+
+
+def _task_source(path, robot: RobotSpec | None) -> ViewSource:
+    from vine_plan.models.objects import load_object
+    from vine_plan.planning.task_file import load_and_plan_task
+    from vine_plan.schema import load_toml
+
+    robot, res = load_and_plan_task(path, robot)
+    src = _plan_source(robot, res.plan, Path(path).name, 10.0)
+    src.title, src.kind, src.notes = f"task {res.name}", "task", []
+    base = Path(path).parent
+    obj = None
+    for k, step in enumerate(load_toml(Path(path), "task file").get("steps", ()), start=1):
+        if step.get("kind") == "grasp":
+            obj = load_object(base / step["object"])
+            src.things.append(
+                Thing(
+                    object_shape(f"/things/object_{k}", object_geometry(obj)),
+                    carried_interval(_step_segments(src.timeline, k, ("grasp", "release"))),
+                )
+            )
+        elif step.get("kind") == "place":
+            p = np.asarray(step["place_mm"], float) * MM
+            src.things.append(
+                Thing(Shape(f"/things/place_{k}", "sphere", COLORS["target"], {"center": p, "radius": 0.006}))
+            )
+            if obj is not None:
+                geo = dict(object_geometry(obj), center_mm=(p / MM).tolist())
+                src.things.append(Thing(object_shape(f"/things/place_{k}_pose", geo, 0.25, COLORS["target"])))
+        elif step.get("kind") == "brace":
+            src.things.append(_support(robot, src.timeline, k))
+    return src
+
+
+def _step_segments(tl: Timeline, first: int, kinds: tuple[str, ...]) -> list:
+    """The segments of step ``first`` and after, for :func:`carried_interval`."""
+    out = []
+    for seg in tl.segments:
+        head = seg[2].split(" ")
+        if len(head) >= 2 and head[0] == "step" and head[1].isdigit() and int(head[1]) >= first:
+            out.append(seg)
+    return out
+
+
+def _support(robot: RobotSpec, tl: Timeline, step: int) -> Thing:
+    """The support a finger set braces on: a vertical tube against the fingertip of the set
+    inflated on the torus at the end of the brace step (paper Fig. 6D)."""
+    from vine_plan.view.scene import finger_lines
+
+    segs = [s for s in tl.segments if s[2].startswith(f"step {step} ")]
+    t_end = segs[-1][1] if segs else tl.t_s[-1]
+    i = tl.index_at(t_end)
+    state, p = tl.states[i], tl.pressures_pa[i]
+    sets = sorted(robot.tools_of("finger_set"), key=lambda t: -p.get(t.pressure_channel, 0.0))
+    lines = next(
+        (ln for t in sets if (ln := finger_lines(robot, state, t.name, p.get(t.pressure_channel, 0.0))) is not None),
+        None,
+    )
+    if lines is None:
+        raise InvalidInputError(f"view: step {step} (brace): no finger set deployed at its end ({t_end:.2f} s)")
+    tip = lines[0, -1]
+    radial = np.array([tip[0], tip[1], 0.0])
+    radial = radial / (np.linalg.norm(radial) or 1.0)
+    r = 0.015
+    c = tip + radial * r
+    height = max(float(tl.states[-1].tip_m[2]) + 0.1, 0.3)
+    c = np.array([c[0], c[1], height / 2])
+    return Thing(
+        Shape(
+            f"/things/support_{step}",
+            "cylinder",
+            COLORS["support"],
+            {"center": c, "rotation": np.eye(3), "radius": r, "height": height},
+            0.7,
+        )
+    )
+
+
+def carry_offset(src: ViewSource, thing: Thing, t: float) -> np.ndarray:
+    """How far a carried thing has moved with the tip at time ``t`` [m]."""
+    if thing.carried is None:
+        return np.zeros(3)
+    t0, t1 = thing.carried
+    tl = src.timeline
+    if t < t0:
+        return np.zeros(3)
+    t_at = min(t, t1) if math.isfinite(t1) else t
+    return np.asarray(tl.states[tl.index_at(t_at)].tip_m) - np.asarray(tl.states[tl.index_at(t0)].tip_m)
