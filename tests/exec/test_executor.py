@@ -156,7 +156,8 @@ def test_sigkill_leaves_a_readable_state_and_log(robot, grasp_plan, tmp_path):
     assert len(lines) > 10
     for line in lines[:-1]:
         json.loads(line)
-    assert read_log(log)[0]["type"] == "tick"
+    recs = read_log(log)
+    assert recs[0]["event"] == "tolerances" and recs[1]["type"] == "tick"  # the limits first, for `log plot`
 
 
 def test_cli_run_json_and_exit_codes(robot, grasp_plan, tmp_path, capsys):

@@ -132,3 +132,32 @@ def test_bad_input_is_one_line_and_exit_2(plan_file, tmp_path, capsys, argv, nee
     assert code == 2
     assert len(err) == 1 and needle in err[0], err
     assert not (tmp_path / "o.png").exists()
+
+
+def test_the_cli_serves_the_viewer_and_a_recording(plan_file, tmp_path):
+    """`vine-plan view` serves the page until its time is up; a recording replays the same way."""
+    import signal
+    import subprocess
+    import sys
+    import urllib.request
+
+    from vine_plan.view.server import free_port
+
+    rec = tmp_path / "r.viser"
+    assert main(["view", str(plan_file), "--record", str(rec)]) == 0
+    for source in (plan_file, rec):
+        port = free_port()
+        cmd = [sys.executable, "-m", "vine_plan.cli", "view", str(source), "--port", str(port), "--duration", "60"]
+        proc = subprocess.Popen([*cmd, "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            first = proc.stderr.readline()  # printed once the viewer is up
+            assert f"viewer at http://127.0.0.1:{port}/" in first
+            page = urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10).read().decode()
+            assert "<html" in page.lower()
+        finally:
+            proc.send_signal(signal.SIGINT)  # Ctrl-C: the viewer stops and reports
+            out, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0, err
+        assert json.loads(out)["url"] == f"http://127.0.0.1:{port}/" + (
+            "?playbackPath=/recording.viser" if source == rec else ""
+        )

@@ -74,6 +74,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(args, "error", str(e), e.exit_code)
     except BrokenPipeError:
         return 0
+    except KeyboardInterrupt:  # Ctrl-C before a command could stop by itself: no traceback
+        return _fail(args, "error", "interrupted (Ctrl-C)", 130)
     try:
         if args.json:
             _emit_json({**result, "exit_code": code})

@@ -305,9 +305,11 @@ def task(args) -> Result:
     if args.output:
         d["plan_file"] = str(res.plan.save(args.output))
     if args.plot:
+        from vine_plan.view.sources import task_source
         from vine_plan.viz import plan_figure
 
-        d["figure"] = _figure(lambda: plan_figure(robot, res.plan, f"task {res.name}"), args.plot)
+        src = task_source(robot, res, args.task)
+        d["figure"] = _figure(lambda: plan_figure(robot, res.plan, f"task {res.name}", src), args.plot)
     return d, 0
 
 
@@ -418,7 +420,9 @@ def log_plot(args) -> Result:
 
     _check_outputs(args, "output", None)
     records = read_log(args.file)
-    return {"log": args.file, "records": len(records), "figure": _figure(lambda: run_figure(records), args.output)}, 0
+    robot = _robot(args)
+    fig = _figure(lambda: run_figure(records, robot), args.output)
+    return {"log": args.file, "records": len(records), "figure": fig}, 0
 
 
 # --------------------------------------------------------------------------------------

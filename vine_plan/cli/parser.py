@@ -176,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     lg = sub.add_parser("log", help="run logs")
     lsub = lg.add_subparsers(dest="log_command", required=True, parser_class=Parser)
-    lp = add(lsub, "plot", "log_plot", "plot a run log", "json")
+    lp = add(lsub, "plot", "log_plot", "plot a run log", "robot", "json")
     lp.add_argument("file")
     lp.add_argument("-o", "--output", required=True, metavar="PNG")
 

@@ -246,13 +246,15 @@ class Executor:
         last, stall_s = t0, 0.0
         limit = plan.duration_s * 1.1 + 0.5
         watch = Watch(robot, be, cfg, plan, counts[0], 0.0, be.read().pressures_pa)
+        tol = {"following_mm": np.round(watch.following.tol_m / MM, 4).tolist(), "goal_mm": cfg.goal_tolerance_mm}
+        self.log.write({"type": "event", "event": "tolerances", "t_s": 0.0, **tol})  # for `log plot`
         extra = pr.extra  # inserted correction setpoints
         pending_truth = False
         rounds = 0
         self.true_at_segment_end = []
         while pr.k < n or extra:
             if pending_truth and not extra and cfg.closed_loop and 0 < rounds < cfg.correction_rounds:
-                corr = self._correction(plan, pr.seg - 1, be.read())  # another round, same segment end
+                corr = self._correction(plan, pr.seg - 1, be.read(), pr.elapsed)  # another round, same segment end
                 if isinstance(corr, str):
                     return self._abort(pr, RunStatus.PATH_TOLERANCE_VIOLATED, corr, "")
                 if corr is not None:
@@ -333,7 +335,7 @@ class Executor:
             if pr.seg < len(seg_end) and k == seg_end[pr.seg]:
                 self._segment_done(plan, pr.seg, fb.counts, elapsed)
                 if cfg.closed_loop and plan.segments[pr.seg].duration_s > 0:
-                    corr = self._correction(plan, pr.seg, fb)
+                    corr = self._correction(plan, pr.seg, fb, elapsed)
                     if isinstance(corr, str):
                         pr.seg += 1
                         return self._abort(pr, RunStatus.PATH_TOLERANCE_VIOLATED, corr, "")
@@ -438,6 +440,7 @@ class Executor:
                 "drives": res.drives,
                 "escalated": bool(report.escalated),
                 "meas": [int(v) for v in fb.counts],
+                "t_s": round(pr.elapsed, 4),
             }
         )
         self._save(plan, pr.seg, fb.counts, status.value, pr.elapsed)
@@ -504,10 +507,11 @@ class Executor:
         est = forward_kinematics(self.robot, TipState.home(self.robot), travel, guess=guess).state
         save_state(self.state_path, state_record(self.robot, counts, est, done, status, t, self.plan_id))
 
-    def _correction(self, plan: Plan, seg: int, fb):
-        """Closed-loop correction at a segment end (see :func:`vine_plan.exec.closed_loop.correction`)."""
+    def _correction(self, plan: Plan, seg: int, fb, t: float):
+        """Closed-loop correction at a segment end, at run time ``t`` [s] (see
+        :func:`vine_plan.exec.closed_loop.correction`)."""
         meas = self.tip_source() if self.tip_source else self.backend.measure_tip()
         out = correction(self.robot, self.cfg.correction_threshold_mm, self.cfg.max_correction_mm, plan, seg, fb, meas)
         if isinstance(out, tuple):
-            self.log.write({"type": "event", "event": "correction", **out[2]})
+            self.log.write({"type": "event", "event": "correction", "t_s": round(t, 4), **out[2]})
         return out

@@ -97,7 +97,7 @@ class Timeline:
         return None
 
 
-def _fk_states(robot: RobotSpec, travel_m: np.ndarray) -> tuple[list[TipState], float]:
+def fk_states(robot: RobotSpec, travel_m: np.ndarray) -> tuple[list[TipState], float]:
     """States reached from home by each row of travel (5,), warm-started row to row."""
     home = TipState.home(robot)
     out, guess, worst = [], None, 0.0
@@ -119,7 +119,7 @@ def plan_timeline(robot: RobotSpec, plan, fps: float = FPS) -> Timeline:
     """Frames of a plan: the state its motor setpoints put the robot in, at ``fps``."""
     t = _frame_times(plan.duration_s, fps)
     idx = np.clip(np.searchsorted(plan.motor_t_s, t - 1e-9), 0, len(plan.motor_t_s) - 1)
-    states, resid = _fk_states(robot, plan.motor_travel_mm[idx] * MM)
+    states, resid = fk_states(robot, plan.motor_travel_mm[idx] * MM)
     pressures = [
         {
             ch: float(np.interp(ti, plan.pressure_t_s, plan.pressure_kpa[:, k])) * KPA
@@ -144,8 +144,8 @@ def run_timeline(robot: RobotSpec, records: list[dict], fps: float = FPS) -> Tim
     idx = np.clip(np.searchsorted(tt, t - 1e-9), 0, len(ticks) - 1)
     cmd = np.array([counts_to_travel(robot, np.asarray(ticks[i]["cmd"], float)) for i in idx])
     meas = np.array([counts_to_travel(robot, np.asarray(ticks[i]["meas"], float)) for i in idx])
-    states, r1 = _fk_states(robot, cmd)
-    measured, _ = _fk_states(robot, meas)
+    states, r1 = fk_states(robot, cmd)
+    measured, _ = fk_states(robot, meas)
     pressures = [{ch: float(v) * KPA for ch, v in ticks[i].get("p_meas_kpa", {}).items()} for i in idx]
     events, segs, seg_start = [], [], 0.0
     for r in records:

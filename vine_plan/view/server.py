@@ -89,17 +89,22 @@ class Viewer:
         self.host = host
         with contextlib.redirect_stdout(io.StringIO()):  # viser's banner: stdout is the result's (--json)
             self.server = viser.ViserServer(host=host, port=self.port, verbose=False)
-        self.server.scene.set_up_direction("+z")
+        self.up = world_up(src.robot)  # against gravity: the robot grows as it does in the lab
+        self.server.scene.set_up_direction(tuple(self.up))
         self.camera = framing(src)
         self.server.initial_camera.position = tuple(self.camera[0])
         self.server.initial_camera.look_at = tuple(self.camera[1])
-        self.server.initial_camera.up = (0.0, 0.0, 1.0)
+        self.server.initial_camera.up = tuple(self.up)
         # lights of our own, none fetched or decoded asynchronously: a screenshot is lit at once
         self.server.scene.configure_environment_map(None)
         self.server.scene.add_light_ambient("/lights/ambient", intensity=0.9)
         self.server.scene.add_light_directional("/lights/key", intensity=1.8, position=(1.0, -1.5, 2.5))
         self.server.scene.add_light_directional("/lights/fill", intensity=0.6, position=(-1.5, 1.0, 1.0))
-        self.server.scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1, plane="xy")
+        floor = _rotation_to_up(self.up)  # the grid is a floor under the robot, normal to gravity
+        below = -(src.robot.body_radius_m * 2.5) * self.up
+        self.server.scene.add_grid(
+            "/grid", width=3.0, height=3.0, cell_size=0.1, plane="xy", wxyz=_quat(floor), position=tuple(below)
+        )
         self.handles: dict[str, object] = {}
         self.t_s = 0.0
         self._lock = threading.Lock()
@@ -249,7 +254,7 @@ class Viewer:
             height,
             width,
             position=self.camera[0],
-            wxyz=_look_quat(*self.camera),
+            wxyz=_look_quat(*self.camera, self.up),
             fov=math.radians(50),
             transport_format="png",
             timeout=60.0,
@@ -273,16 +278,32 @@ def framing(src: ViewSource) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     target = (lo + hi) / 2
     size = max(float(np.linalg.norm(hi - lo)), 0.3)
-    view = np.array([1.0, -1.2, 0.55])
-    return target + view / np.linalg.norm(view) * size * 1.25, target
+    up = world_up(src.robot)
+    along = np.array([0.0, 0.0, 1.0]) if abs(up[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    across = np.cross(up, along)
+    view = 0.85 * across - 0.35 * along + 0.45 * up
+    return target + view / np.linalg.norm(view) * size * 1.2, target
 
 
-def _look_quat(position: np.ndarray, target: np.ndarray) -> np.ndarray:
+def world_up(robot) -> np.ndarray:
+    """The up direction of the scene: against the robot's gravity."""
+    g = -np.asarray(robot.gravity_dir, float)
+    return g / np.linalg.norm(g)
+
+
+def _rotation_to_up(up: np.ndarray) -> np.ndarray:
+    """A rotation whose third column is ``up`` (the grid's xy plane becomes the floor)."""
+    from vine_plan.view.scene import _rotation_to
+
+    return _rotation_to(up)
+
+
+def _look_quat(position: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     """Camera orientation (OpenCV convention: +z forward, +y down) looking from ``position``
-    at ``target`` with +z up in the world."""
+    at ``target`` with ``up`` up in the world."""
     fwd = np.asarray(target, float) - np.asarray(position, float)
     fwd /= np.linalg.norm(fwd)
-    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right = np.cross(fwd, np.asarray(up, float))
     right /= np.linalg.norm(right)
     down = np.cross(fwd, right)
     return _quat(np.column_stack([right, down, fwd]))

@@ -21,6 +21,7 @@ from vine_plan.view.scene import (
     Shape,
     Thing,
     Timeline,
+    _rotation_to,
     carried_interval,
     closed_interval,
     object_geometry,
@@ -124,12 +125,19 @@ def _plan_source(robot: RobotSpec, plan, name: str, fps: float) -> ViewSource:
 
 
 def _task_source(path, robot: RobotSpec | None) -> ViewSource:
-    from vine_plan.models.objects import load_object
     from vine_plan.planning.task_file import load_and_plan_task
-    from vine_plan.schema import load_toml
 
     robot, res = load_and_plan_task(path, robot)
-    src = _plan_source(robot, res.plan, Path(path).name, 10.0)
+    return task_source(robot, res, path)
+
+
+def task_source(robot: RobotSpec, res, path, fps: float = 10.0) -> ViewSource:
+    """The view of a planned task (``res``, a :class:`~vine_plan.planning.task_file.TaskResult`
+    of the task file ``path``): its objects, place targets and supports."""
+    from vine_plan.models.objects import load_object
+    from vine_plan.schema import load_toml
+
+    src = _plan_source(robot, res.plan, Path(path).name, fps)
     src.title, src.kind, src.notes = f"task {res.name}", "task", []
     base = Path(path).parent
     obj = None
@@ -150,8 +158,6 @@ def _task_source(path, robot: RobotSpec | None) -> ViewSource:
             if obj is not None:
                 geo = dict(object_geometry(obj), center_mm=(p / MM).tolist())
                 src.things.append(Thing(object_shape(f"/things/place_{k}_pose", geo, 0.25, COLORS["target"])))
-        elif step.get("kind") == "brace":
-            src.things.append(_support(robot, src.timeline, k))
     return src
 
 
@@ -181,22 +187,21 @@ def _support(robot: RobotSpec, tl: Timeline, step: int) -> Thing:
     )
     if lines is None:
         raise InvalidInputError(f"view: step {step} (brace): no finger set deployed at its end ({t_end:.2f} s)")
-    tip = lines[0, -1]
-    radial = np.array([tip[0], tip[1], 0.0])
-    radial = radial / (np.linalg.norm(radial) or 1.0)
+    tip, root = lines[0, -1], lines[0, -2]
+    # a tube across the finger, perpendicular to it and to the body axis, touching its tip
+    along = (tip - root) / (np.linalg.norm(tip - root) or 1.0)
+    axis = np.cross(along, np.asarray(state.tip_m) / np.linalg.norm(state.tip_m))
     r = 0.015
-    c = tip + radial * r
-    height = max(float(tl.states[-1].tip_m[2]) + 0.1, 0.3)
-    c = np.array([c[0], c[1], height / 2])
-    return Thing(
-        Shape(
-            f"/things/support_{step}",
-            "cylinder",
-            COLORS["support"],
-            {"center": c, "rotation": np.eye(3), "radius": r, "height": height},
-            0.7,
-        )
+    c = tip + along * r
+    rot = _rotation_to(axis)
+    shape = Shape(
+        f"/things/support_{step}",
+        "cylinder",
+        COLORS["support"],
+        {"center": c, "rotation": rot, "radius": r, "height": 0.5},
+        0.7,
     )
+    return Thing(shape)
 
 
 def carry_offset(src: ViewSource, thing: Thing, t: float) -> np.ndarray:
