@@ -31,19 +31,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+from startup import TABLE_S2  # the same objects as the start-up benchmark (this folder)
 
 ROOT = Path(__file__).resolve().parent.parent
-TABLE_S2 = (
-    "ball",
-    "blue_mug",
-    "ceramic_mug",
-    "cylindrical_object",
-    "domino_box",
-    "plastic_screw",
-    "rectangular_object",
-    "screwdriver",
-    "strawberry",
-)
 WARM = {
     "ipopt.warm_start_init_point": "yes",
     "ipopt.warm_start_bound_push": 1e-6,

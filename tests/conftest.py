@@ -17,6 +17,15 @@ def robot():
     return default_robot()
 
 
+@pytest.fixture(scope="session")
+def grasp_plan(robot):
+    """The Table S2 strawberry's grasp plan (shared by the executor and viewer tests)."""
+    from vine_plan.models.objects import load_object
+    from vine_plan.planning.grasp import plan_grasp
+
+    return plan_grasp(robot, load_object("problems/grasp/strawberry.toml")).plan
+
+
 def tip_states():
     """Random tip states well inside the prototype's workspace (|bend| < ~40 deg)."""
     return st.builds(

@@ -366,8 +366,13 @@ def check_plan_robot(plan: Plan, robot: RobotSpec, where: str = "plan") -> None:
     """Refuse a plan whose robot hash is not this robot's."""
     if plan.robot_hash != robot.hash:
         raise InvalidInputError(
-            f"{where}: robot.hash = {plan.robot_hash!r}: made for robot {plan.robot_name!r}, not for "
-            f"{robot.name!r} (hash {robot.hash}); plan again for this robot"
+            f"{where}: robot.hash = {plan.robot_hash!r}: made for robot {plan.robot_name!r}"
+            + (
+                f" with another description (this one's hash is {robot.hash}: a file it refers to changed)"
+                if plan.robot_name == robot.name
+                else f", not for {robot.name!r} (hash {robot.hash})"
+            )
+            + "; plan again for this robot"
         )
     tools = {t.name for t in robot.tools}
     named = set(plan.segments[0].tools_zeta_mm) if plan.segments else set()

@@ -2,20 +2,7 @@ import numpy as np
 import pytest
 
 from vine_plan.models.kinematics import TipState
-from vine_plan.models.objects import load_object
 from vine_plan.planning.builder import PlanBuilder
-from vine_plan.planning.grasp import plan_grasp
-from vine_plan.robot import default_robot
-
-
-@pytest.fixture(scope="session")
-def robot():
-    return default_robot()
-
-
-@pytest.fixture(scope="session")
-def grasp_plan(robot):
-    return plan_grasp(robot, load_object("problems/grasp/strawberry.toml")).plan
 
 
 @pytest.fixture(scope="session")

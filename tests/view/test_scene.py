@@ -161,3 +161,52 @@ def test_the_cli_serves_the_viewer_and_a_recording(plan_file, tmp_path):
         assert json.loads(out)["url"] == f"http://127.0.0.1:{port}/" + (
             "?playbackPath=/recording.viser" if source == rec else ""
         )
+
+
+def test_what_the_checker_broke_is_refused_in_one_line(plan_file, tmp_path, capsys):
+    """A cut recording, junk for a recording, a busy port, an unknown host, a log of another
+    plan and a log with a NaN time: each one line and exit 2; a cut-off log says so."""
+    import socket
+
+    rec = tmp_path / "r.viser"
+    assert main(["view", str(plan_file), "--record", str(rec)]) == 0
+    cut = tmp_path / "cut.viser"
+    cut.write_bytes(rec.read_bytes()[:1000])
+    junk = tmp_path / "junk.viser"
+    junk.write_bytes(b"not a recording at all")
+    log = tmp_path / "run.jsonl"
+    main(["run", str(plan_file), "--fast", "--log", str(log)])
+    lines = log.read_text().splitlines()
+    other = tmp_path / "other.json"  # a valid plan, not the one the log ran
+    assert main(["task", "problems/tasks/bracing.toml", "-o", str(other)]) == 0
+    nan = tmp_path / "nan.jsonl"
+    recs = [json.loads(x) for x in lines]
+    ticks = [i for i, r in enumerate(recs) if r["type"] == "tick"]
+    bad = lines[ticks[3]].replace('"t":', '"t":NaN,"x":', 1)
+    nan.write_text("\n".join([*lines[: ticks[3]], bad, *lines[ticks[3] + 1 :]]))
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen()
+    port = str(busy.getsockname()[1])
+    capsys.readouterr()
+    cases = [
+        (["view", str(cut), "--duration", "1"], "not a whole viser recording"),
+        (["view", str(junk), "--duration", "1"], "not a whole viser recording"),
+        (["view", str(plan_file), "--port", port, "--duration", "1"], f"cannot serve on port {port}"),
+        (["view", str(plan_file), "--host", "999.1.1.1", "--duration", "1"], "cannot serve on host"),
+        (["view", str(log), "--plan", str(other), "--duration", "1"], "the log is of another plan"),
+        (["view", str(nan), "--duration", "1"], "t = nan"),
+        (["log", "plot", str(nan), "-o", str(tmp_path / "x.png")], "t = nan"),
+    ]
+    try:
+        for argv, needle in cases:
+            code = main(argv)
+            err = capsys.readouterr().err.strip().splitlines()
+            assert code == 2, argv
+            assert len(err) == 1 and needle in err[0], (argv, err)
+    finally:
+        busy.close()
+    half = tmp_path / "half.jsonl"
+    half.write_text("\n".join(lines[: len(lines) // 2]))
+    src = load_source(half)
+    assert any("cut off" in n for n in src.notes)

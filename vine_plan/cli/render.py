@@ -94,6 +94,9 @@ def cache_fill(d: dict) -> list[str]:
 
 def view(d: dict) -> list[str]:
     """What the viewer showed or wrote."""
+    if d["kind"] == "recording":
+        lines = [f"{d['title']}: {d['messages']} messages over {d['duration_s']:.2f} s"]
+        return [*lines, f"served at {d['url']} for {d['served_s']:.1f} s"]
     lines = [f"{d['title']} on {d['robot']}: {d['frames']} frames over {d['duration_s']:.2f} s"]
     if d["things"]:
         lines.append("  with " + ", ".join(d["things"]))

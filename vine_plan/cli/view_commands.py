@@ -40,10 +40,12 @@ def view(args) -> Result:
             raise InvalidInputError(
                 f"view: {args.source}: a recording is replayed as it is (no --screenshot, --record or --plan)"
             )
-        from vine_plan.view.server import replay
+        from vine_plan.view.server import check_recording, replay
 
+        info = check_recording(args.source)
         httpd, url = replay(args.source, args.host, args.port)
-        return _serve(url, args.duration, httpd.shutdown, {"source": str(args.source), "kind": kind})
+        out = {"source": str(args.source), "kind": kind, "title": f"recording {args.source}", **info}
+        return _serve(url, args.duration, httpd.shutdown, out)
     robot = None
     if args.robot:
         from vine_plan.robot import load_robot

@@ -71,3 +71,31 @@ def read_log(path: str | Path) -> list[dict]:
             raise InvalidInputError(f"{path}: line {i + 1} is not a JSON object")
         out.append(rec)
     return out
+
+
+def ticks_of(records: list[dict], where: str = "run log") -> list[dict]:
+    """The tick records of a log, checked for what a figure or a view reads: ``t`` finite and
+    never decreasing, ``cmd`` and ``meas`` five finite counts, pressures finite; else one
+    :class:`InvalidInputError` line naming the tick and the field."""
+    import math
+
+    ticks = [r for r in records if r.get("type") == "tick"]
+    if not ticks:
+        raise InvalidInputError(f"{where}: no tick records (a log written by `vine-plan run --log`)")
+    last = -math.inf
+    for k, r in enumerate(ticks):
+        t = r.get("t")
+        if not isinstance(t, (int, float)) or isinstance(t, bool) or not math.isfinite(t) or t < last:
+            raise InvalidInputError(f"{where}: tick {k}: t = {t!r}: must be a finite time, never decreasing")
+        last = t
+        for key in ("cmd", "meas"):
+            v = r.get(key)
+            ok = isinstance(v, list) and len(v) == 5
+            ok = ok and all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v)
+            if not ok:
+                raise InvalidInputError(f"{where}: tick {k}: {key} = {v!r}: must be five finite encoder counts")
+        for key in ("p_meas_kpa", "p_cmd_kpa"):
+            for ch, p in (r.get(key) or {}).items():
+                if not isinstance(p, (int, float)) or not math.isfinite(p):
+                    raise InvalidInputError(f"{where}: tick {k}: {key}.{ch} = {p!r}: must be a finite pressure")
+    return ticks

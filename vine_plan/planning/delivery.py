@@ -429,6 +429,14 @@ def build_delivery_plan(robot: RobotSpec, prob: DeliveryProblem, route: list[int
         "problem": prob.name,
         "order": [prob.targets[i].name for i in route],
         "payloads": [p.name for p in prob.payloads],
+        "targets": [  # every target, used or not, for figures and the viewer
+            {
+                "name": t.name,
+                "tip_mm": np.round(np.asarray(t.tip_m) / MM, 4).tolist(),
+                "tolerance_mm": t.tolerance_m / MM,
+            }
+            for t in prob.targets
+        ],
     }
     return b.build("delivery", summary)
 

@@ -134,11 +134,9 @@ def plan_timeline(robot: RobotSpec, plan, fps: float = FPS) -> Timeline:
 def run_timeline(robot: RobotSpec, records: list[dict], fps: float = FPS) -> Timeline:
     """Frames of a run log: commanded and measured states from the drives' counts, measured
     pressures, and the run's events and end (``summary``) on the timeline."""
-    from vine_plan.errors import InvalidInputError
+    from vine_plan.exec.telemetry import ticks_of
 
-    ticks = [r for r in records if r.get("type") == "tick"]
-    if not ticks:
-        raise InvalidInputError("run log: no tick records (a log written by `vine-plan run --log`)")
+    ticks = ticks_of(records)
     tt = np.array([float(r["t"]) for r in ticks])
     t = _frame_times(float(tt[-1]), fps)
     idx = np.clip(np.searchsorted(tt, t - 1e-9), 0, len(ticks) - 1)
@@ -159,6 +157,8 @@ def run_timeline(robot: RobotSpec, records: list[dict], fps: float = FPS) -> Tim
                 seg_start = float(r["t_s"])
         elif r.get("type") == "summary":
             events.append((float(r.get("t_s", tt[-1])), f"end: {r.get('status', '')} {r.get('reason', '')}".strip()))
+    if not any(r.get("type") == "summary" for r in records):
+        events.append((float(tt[-1]), "the log ends here without a summary (the run was cut off)"))
     return Timeline(t, states, pressures, segs, measured=measured, events=events, fk_residual_mm=r1)
 
 
@@ -199,12 +199,13 @@ def robot_shapes(
     tube = (1 - s) * base_ring + s * tip_ring  # ruled by straight wall lines (S12)
     body_color = COLORS["measured"] if measured else COLORS["body"]
     opacity = 0.45 if measured else 0.6
+    wire = {"wireframe": True} if measured else {}  # the measured body as a wireframe: no z-fighting
     out = [
         Shape(
             f"{prefix}/body",
             "mesh",
             body_color,
-            {"vertices": tube.reshape(-1, 3), "faces": _grid_faces(8, AZIMUTHS)},
+            {"vertices": tube.reshape(-1, 3), "faces": _grid_faces(8, AZIMUTHS), **wire},
             opacity,
         )
     ]
@@ -217,7 +218,7 @@ def robot_shapes(
             f"{prefix}/torus",
             "mesh",
             body_color,
-            {"vertices": tor.reshape(-1, 3), "faces": _grid_faces(13, AZIMUTHS)},
+            {"vertices": tor.reshape(-1, 3), "faces": _grid_faces(13, AZIMUTHS), **wire},
             opacity,
         )
     )

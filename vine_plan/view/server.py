@@ -31,6 +31,44 @@ CONNECT_TIMEOUT_S = 90.0
 """How long a screenshot waits for the headless browser to load the page [s]."""
 
 
+def check_address(host: str, port: int | None) -> int:
+    """``port`` (or a free one) if it can be served on ``host`` now, else a one-line error."""
+    try:
+        with socket.socket() as s:
+            s.bind((host, port or 0))
+            return s.getsockname()[1]
+    except OSError as e:
+        what = f"port {port} on {host}" if port else f"host {host!r}"
+        raise InvalidInputError(f"view: --host/--port: cannot serve on {what}: {e.strerror or e}") from None
+
+
+def check_recording(path: str | Path) -> dict:
+    """A ``.viser`` recording's duration and message count, after checking it is one whole
+    (zstd frame of the stated size, msgpack header with viser's keys); else a one-line error."""
+    import msgspec
+    import zstandard
+
+    p = Path(path)
+    size = p.stat().st_size
+    if size > 2**31:
+        raise InvalidInputError(f"view: {p}: {size} bytes: a recording is at most 2 GiB")
+    data = p.read_bytes()
+    try:
+        inner = int.from_bytes(data[:8], "little")
+        if len(data) < 16 or inner > 2**33:
+            raise ValueError("too short or a wrong header")
+        body = zstandard.ZstdDecompressor().decompress(data[8:], max_output_size=inner)
+        if len(body) != inner:
+            raise ValueError(f"{len(body)} bytes decompressed, {inner} stated")
+        n = int.from_bytes(body[:8], "little")
+        meta = msgspec.msgpack.decode(body[8 : 8 + n])
+        if not isinstance(meta, dict) or not {"durationSeconds", "messages", "viserVersion"} <= set(meta):
+            raise ValueError("no viser header")
+    except (ValueError, zstandard.ZstdError, msgspec.DecodeError) as e:
+        raise InvalidInputError(f"view: {p}: not a whole viser recording ({e})") from None
+    return {"duration_s": round(float(meta["durationSeconds"]), 3), "messages": len(meta["messages"])}
+
+
 def free_port(host: str = "127.0.0.1") -> int:
     """A TCP port free on ``host`` now."""
     with socket.socket() as s:
@@ -85,11 +123,12 @@ class Viewer:
 
         logging.getLogger("websockets").setLevel(logging.CRITICAL)  # a browser that goes away is not an error
         self.src = src
-        self.port = port or free_port(host)
         self.host = host
+        self.port = check_address(host, port)
         with contextlib.redirect_stdout(io.StringIO()):  # viser's banner: stdout is the result's (--json)
             self.server = viser.ViserServer(host=host, port=self.port, verbose=False)
-        self.up = world_up(src.robot)  # against gravity: the robot grows as it does in the lab
+        self.port = self.server.get_port()  # what it really serves on
+        self.up = world_up(src.robot, src.roll_rad)  # against gravity: the robot grows as it does in the lab
         self.server.scene.set_up_direction(tuple(self.up))
         self.camera = framing(src)
         self.server.initial_camera.position = tuple(self.camera[0])
@@ -126,6 +165,9 @@ class Viewer:
             step=float(np.min(np.diff(tl.t_s))) if len(tl.t_s) > 1 else 0.1,
             initial_value=0.0,
         )
+        marks = sorted({round(t, 2) for t, _ in tl.events} | {round(s[0], 2) for s in tl.segments})
+        if marks:  # the phases and events on the timeline itself
+            self.slider.marks = tuple(marks[:40])
         self.playing = gui.add_checkbox("play", initial_value=False)
         self.speed = gui.add_dropdown("speed", ("0.5x", "1x", "2x", "5x"), initial_value="1x")
         self.info = gui.add_markdown("")
@@ -164,7 +206,9 @@ class Viewer:
                 h.position = tuple(np.asarray(d["center"], float))
             h.visible = True
             return
-        if shape.kind == "mesh":
+        if shape.kind == "mesh" and d.get("wireframe"):
+            h = sc.add_mesh_simple(shape.name, d["vertices"], d["faces"], color=shape.color, wireframe=True)
+        elif shape.kind == "mesh":
             h = sc.add_mesh_simple(
                 shape.name, d["vertices"], d["faces"], color=shape.color, opacity=shape.opacity, side="double"
             )
@@ -222,14 +266,17 @@ class Viewer:
         st = tl.states[i]
         seg = tl.segment_at(t)
         lines = [
-            f"**t = {t:.2f} s** of {tl.t_s[-1]:.2f} s",
+            f"**t = {t + 0.0:.2f} s** of {tl.t_s[-1]:.2f} s",
             f"segment: {seg[2]}" + (f" — {seg[3]}" if seg and seg[3] else "") if seg else "segment: —",
             "tip [mm]: " + ", ".join(f"{v / MM:.1f}" for v in st.tip_m) + f"; ζ {st.zeta_m / MM:.1f} mm",
             "pressures [kPa]: " + ", ".join(f"{ch} {p / KPA:.1f}" for ch, p in tl.pressures_pa[i].items()),
         ]
         if tl.measured is not None:
             err = np.linalg.norm(np.asarray(tl.measured[i].tip_m) - np.asarray(st.tip_m)) / MM
-            lines.append(f"measured tip off the commanded by {err:.2f} mm (orange: measured)")
+            lines.append(
+                f"measured tip off the commanded by {err:.2f} mm (orange wireframe: forward kinematics of the "
+                "drives' measured counts; roller slip is not in the counts)"
+            )
             past = [w for te, w in tl.events if te <= t + 1e-9]
             if past:
                 lines.append(f"last event: {past[-1]}")
@@ -278,16 +325,17 @@ def framing(src: ViewSource) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     target = (lo + hi) / 2
     size = max(float(np.linalg.norm(hi - lo)), 0.3)
-    up = world_up(src.robot)
+    up = world_up(src.robot, src.roll_rad)
     along = np.array([0.0, 0.0, 1.0]) if abs(up[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
     across = np.cross(up, along)
     view = 0.85 * across - 0.35 * along + 0.45 * up
     return target + view / np.linalg.norm(view) * size * 1.2, target
 
 
-def world_up(robot) -> np.ndarray:
-    """The up direction of the scene: against the robot's gravity."""
-    g = -np.asarray(robot.gravity_dir, float)
+def world_up(robot, roll_rad: float = 0.0) -> np.ndarray:
+    """The up direction of the scene: against the robot's gravity, in the base frame turned by
+    ``roll_rad`` (a grasp approached at a roll)."""
+    g = -np.asarray(robot.gravity_at_roll(roll_rad), float)
     return g / np.linalg.norm(g)
 
 
@@ -337,7 +385,7 @@ def screenshot(
     save_png(img, path)
     return {
         "screenshot": str(path),
-        "at_s": round(t, 3),
+        "at_s": round(t, 3) + 0.0,  # never "-0.0"
         "width": width,
         "height": height,
         "nonblank_fraction": round(nonblank(img), 4),
@@ -379,6 +427,7 @@ def replay(path: str | Path, host: str = "127.0.0.1", port: int | None = None):
     if not (build / "index.html").is_file():
         raise InvalidInputError(f"view: viser's client is not installed ({build})")
     rec = Path(path).resolve()
+    port = check_address(host, port)
 
     class Handler(http.server.SimpleHTTPRequestHandler):
         def translate_path(self, p: str) -> str:
@@ -395,7 +444,6 @@ def replay(path: str | Path, host: str = "127.0.0.1", port: int | None = None):
         def handle_error(self, request, client_address) -> None:  # a browser that goes away
             pass
 
-    port = port or free_port(host)
     httpd = Server((host, port), functools.partial(Handler, directory=str(build)))
     threading.Thread(target=httpd.serve_forever, daemon=True).start()
     return httpd, f"http://{host}:{port}/?playbackPath=/recording.viser"

@@ -47,6 +47,8 @@ class ViewSource:
     """(from, to) [s]: the fingers are on the object (inflation to release)."""
     notes: list[str] = field(default_factory=list)
     """What the view could not show, and why."""
+    roll_rad: float = 0.0
+    """Roll of the base for this plan (a grasp's approach roll): gravity in the base frame turns with it."""
 
     def on_object(self, t: float) -> bool:
         """Whether the fingers are closed on the object at time ``t``."""
@@ -85,14 +87,43 @@ def load_source(
     from vine_plan.exec.telemetry import read_log
     from vine_plan.view.scene import run_timeline
 
-    src = ViewSource(f"run {Path(path).name}", "run", robot, run_timeline(robot, read_log(path), fps))
+    records = read_log(path)
+    src = ViewSource(f"run {Path(path).name}", "run", robot, run_timeline(robot, records, fps))
+    if not any(r.get("type") == "summary" for r in records):
+        src.notes.append("the log ends without a summary: the run was cut off (or is still running)")
     if plan_path is None:
         src.notes.append("no object: give --plan PLAN.json to show the plan's object")
     else:
-        planned = _plan_source(robot, _plan(plan_path, robot), Path(plan_path).name, fps)
+        plan = _plan(plan_path, robot)
+        check_run_of_plan(records, plan, f"view: --plan {plan_path}")
+        planned = _plan_source(robot, plan, Path(plan_path).name, fps)
         src.things, src.bending_rad, src.closed = planned.things, planned.bending_rad, planned.closed
+        src.roll_rad = planned.roll_rad
         src.timeline.segments = src.timeline.segments or planned.timeline.segments
     return src
+
+
+def check_run_of_plan(records: list[dict], plan, where: str) -> None:
+    """A run log must be of this plan: its first setpoint is the plan's first (unless resumed)
+    and its summary states the plan's duration."""
+    first = next((r for r in records if r.get("type") == "tick"), None)
+    resumed = any(r.get("event") == "resume" for r in records if r.get("type") == "event")
+    if (
+        first is not None
+        and not resumed
+        and [int(c) for c in first["cmd"]] != plan.motor_counts[0].astype(int).tolist()
+    ):
+        raise InvalidInputError(
+            f"{where}: the log's first setpoint {first['cmd']} is not the plan's first "
+            f"{plan.motor_counts[0].astype(int).tolist()}: the log is of another plan"
+        )
+    summ = next((r for r in records if r.get("type") == "summary"), None)
+    planned = summ.get("planned_duration_s") if summ else None
+    if isinstance(planned, (int, float)) and not resumed and abs(planned - plan.duration_s) > 0.011:
+        raise InvalidInputError(
+            f"{where}: the log ran a plan of {planned:.2f} s, this plan lasts {plan.duration_s:.2f} s: "
+            "the log is of another plan"
+        )
 
 
 def _plan(path, robot: RobotSpec):
@@ -109,6 +140,7 @@ def _plan_source(robot: RobotSpec, plan, name: str, fps: float) -> ViewSource:
     tl = plan_timeline(robot, plan, fps)
     src = ViewSource(f"{plan.kind} plan {name}", "plan", robot, tl)
     s = plan.summary or {}
+    src.roll_rad = float(s.get("approach_roll_deg", 0.0)) * DEG
     geo = (s.get("geometry") or {}).get("object")
     held = carried_interval(tl.segments)
     if geo:
@@ -118,6 +150,14 @@ def _plan_source(robot: RobotSpec, plan, name: str, fps: float) -> ViewSource:
             src.closed = closed_interval(tl.segments)
     elif plan.kind == "task" and any(st.get("kind") == "grasp" for st in s.get("steps", ())):
         src.notes.append("a task plan does not store its objects: view the task file to see them")
+    used = set(s.get("order", ()))
+    for t in s.get("targets", ()):  # a delivery's targets: used ones red, others grey
+        color = COLORS["target"] if t["name"] in used else (150, 150, 150)
+        r = max(float(t.get("tolerance_mm", 5.0)), 4.0) * MM
+        shape = Shape(
+            f"/things/target_{t['name']}", "sphere", color, {"center": np.asarray(t["tip_mm"]) * MM, "radius": r}, 0.6
+        )
+        src.things.append(Thing(shape))
     for step in s.get("steps", ()):
         if step.get("kind") == "brace" and "support_mm" in step:
             src.things.append(_support(robot, tl, int(step["step"])))
@@ -188,17 +228,22 @@ def _support(robot: RobotSpec, tl: Timeline, step: int) -> Thing:
     if lines is None:
         raise InvalidInputError(f"view: step {step} (brace): no finger set deployed at its end ({t_end:.2f} s)")
     tip, root = lines[0, -1], lines[0, -2]
-    # a tube across the finger, perpendicular to it and to the body axis, touching its tip
+    # a vertical tube (paper Fig. 6D) against the fingertip: beside it, away from the finger when the
+    # finger is level, on its distal side when the finger points up or down
+    up = -np.asarray(robot.gravity_dir, float)
     along = (tip - root) / (np.linalg.norm(tip - root) or 1.0)
-    axis = np.cross(along, np.asarray(state.tip_m) / np.linalg.norm(state.tip_m))
-    r = 0.015
-    c = tip + along * r
-    rot = _rotation_to(axis)
+    side = along - (along @ up) * up
+    if np.linalg.norm(side) < 0.3:
+        side = np.asarray(state.tip_m) / np.linalg.norm(state.tip_m)
+    side /= np.linalg.norm(side)
+    r, height = 0.015, 0.6
+    c = tip + side * (r + 0.002)
+    rot = _rotation_to(up)
     shape = Shape(
         f"/things/support_{step}",
         "cylinder",
         COLORS["support"],
-        {"center": c, "rotation": rot, "radius": r, "height": 0.5},
+        {"center": c, "rotation": rot, "radius": r, "height": height},
         0.7,
     )
     return Thing(shape)

@@ -80,14 +80,16 @@ def segment_strip(ax, segments, duration_s: float) -> None:
     ph = phases(segments)
     colors = pyplot().get_cmap("tab20")
     notes = []
+    keys = iter("abcdefghijklmnopqrstuvwxyz")
     for k, (a, b, label) in enumerate(ph):
         ax.axvspan(a, b, color=colors(k % 20), alpha=0.55, lw=0)
         width = (b - a) / max(duration_s, 1e-9)
-        if width * 130 >= len(label) + 1:
+        if width * 95 >= len(label) + 2:  # about 95 characters span the strip at this font size
             ax.text((a + b) / 2, 0.5, label, ha="center", va="center", fontsize=7.5, clip_on=True)
         else:
-            ax.text((a + b) / 2, 0.5, f"[{k + 1}]", ha="center", va="center", fontsize=7, clip_on=True)
-            notes.append(f"[{k + 1}] {label}")
+            key = next(keys, "?")
+            ax.text((a + b) / 2, 0.5, key, ha="center", va="center", fontsize=7, clip_on=True)
+            notes.append(f"{key}: {label}")
     ax.set(xlim=(0, duration_s), yticks=[], title="phases" + (":  " + ",  ".join(notes) if notes else ""))
     ax.title.set_fontsize(8)
     ax.title.set_wrap(True)
@@ -116,8 +118,13 @@ def motor_panel(ax, plan) -> None:
     walls = plan.motor_travel_mm[:, 1:]
     same = np.allclose(walls, walls[:, :1], atol=0.05)
     ax.set(ylabel="travel from home [mm]", title="motors (100 Hz setpoints)" + ("; w1–w4 coincide" if same else ""))
-    ax.legend(fontsize=7, ncol=5, loc="best")
+    outside_legend(ax)
     ax.grid(alpha=0.3)
+
+
+def outside_legend(ax) -> None:
+    """A timeline panel's legend to its right, where it covers no line."""
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.005, 1.0), borderaxespad=0.0, framealpha=0.9)
 
 
 def pressure_panel(ax, robot, plan) -> None:
@@ -125,11 +132,11 @@ def pressure_panel(ax, robot, plan) -> None:
     for k, ch in enumerate(plan.pressure_channels):
         (line,) = ax.plot(plan.pressure_t_s, plan.pressure_kpa[:, k], lw=1.6, label=ch)
         if ch in robot.pressure:
-            ax.axhline(robot.pressure[ch].max_pa / KPA, color=line.get_color(), ls=(0, (1, 3)), lw=1, gid="limit")
-    ax.plot([], [], color="0.3", ls=(0, (1, 3)), lw=1, label="channel limit")
+            lim = robot.pressure[ch].max_pa / KPA
+            ax.axhline(lim, color=line.get_color(), ls=(0, (1, 3)), lw=1.2, label=f"{ch} limit {lim:.0f} kPa")
     phase_lines(ax, seg_tuples(plan))
     ax.set(ylabel="pressure [kPa]", title="pressures (50 Hz setpoints)")
-    ax.legend(fontsize=7, ncol=4, loc="best")
+    outside_legend(ax)
     ax.grid(alpha=0.3)
 
 
@@ -142,7 +149,7 @@ def zeta_of_plan(plan) -> np.ndarray:
     return plan.start["zeta_mm"] * MM + drift_of_travel(d.T)
 
 
-def offsets_panel(ax, robot, plan, kinds=("finger_set", "camera", "payload")) -> None:
+def offsets_panel(ax, robot, plan, kinds=("finger_set", "camera", "payload"), payloads=()) -> None:
     """Each tool's membrane offset ζ_k over time against the torus (toroid 0–180°): a tool is
     usable at the tip only inside the band; a payload leaves through the distal opening at
     its lower edge (toroid 0°, where the tail enters the torus)."""
@@ -155,14 +162,17 @@ def offsets_panel(ax, robot, plan, kinds=("finger_set", "camera", "payload")) ->
     for n, tool in enumerate(robot.tools):
         if tool.kind in kinds:
             ax.plot(plan.motor_t_s, (z + tool.material_m) / MM, lw=1.3, color=colors(n % 10), label=tool.name)
+    for name, material_m in payloads:  # a delivery's payloads (inside the tail, first in first out)
+        ax.plot(plan.motor_t_s, (z + material_m) / MM, lw=1.8, ls="--", label=f"payload {name}")
     phase_lines(ax, seg_tuples(plan))
-    lo = min(-3 * half, float(((z + min(t.material_m for t in robot.tools)) / MM).min()) - 10)
-    hi = max(3 * half, float(((z + max(t.material_m for t in robot.tools)) / MM).max()) + 10)
+    mats = [t.material_m for t in robot.tools] + [m for _, m in payloads]
+    lo = min(-3 * half, float(((z + min(mats)) / MM).min()) - 10)
+    hi = max(3 * half, float(((z + max(mats)) / MM).max()) + 10)
     ax.set(
         ylim=(lo, hi),
         xlabel="time [s]",
         ylabel="membrane offset ζ [mm]",
         title="tools on the membrane (− tail side, + wall side)",
     )
-    ax.legend(fontsize=7, ncol=3, loc="best")
+    outside_legend(ax)
     ax.grid(alpha=0.3)

@@ -82,7 +82,7 @@ def maps_figure(
         title=f"Finger workspace: every pressure 0–{pmax:.0f} kPa (10 kPa steps), toroid 0–180°\n"
         f"(anchor offset {offset_rad / DEG:.0f}°)",
     )
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, frameon=False)
     ax.grid(alpha=0.3)
 
     ax = axs[1, 1]
@@ -99,12 +99,12 @@ def maps_figure(
     ok = ~np.all(np.isnan(dmm), axis=1)
     if ok.any():
         best = np.array([tor[np.nanargmax(row)] for row in dmm[ok]])
-        ax.plot(best, prs[ok], "-", color="cyan", lw=1.5, label="best toroid angle per pressure")
+        ax.plot(best, prs[ok], "-", color="cyan", lw=1.5, zorder=3, label="best toroid angle per pressure")
         k = int(np.nanargmax(np.where(np.isnan(dmm), -1.0, dmm)) // dmm.shape[1])
         j = int(np.nanargmax(dmm[k]))
-        ax.plot(tor[j], prs[k], "*", color="cyan", ms=12, mec="k", label=f"largest: {dmm[k, j]:.0f} mm")
-    ax.contour(tor, prs, np.isfinite(dmm).astype(float), levels=[0.5], colors=["k"], linewidths=1.0, linestyles="--")
-    ax.plot([], [], "k--", label="limit: enclosure possible / none")
+        ax.plot(tor[j], prs[k], "*", color="cyan", ms=12, mec="k", label=f"largest on this grid: {dmm[k, j]:.1f} mm")
+    ax.contour(tor, prs, np.isfinite(dmm).astype(float), levels=[0.5], colors=["tab:green"], linewidths=1.6)
+    ax.plot([], [], color="tab:green", lw=1.6, label="limit: enclosure possible / none")
     ax.axhline(10.0, color="0.6", lw=1, ls=":", label="10 kPa: fingers inflated (below: limp)")
     ax.set(
         xlabel="toroid angle [deg]",
@@ -112,8 +112,7 @@ def maps_figure(
         title="Max enclosable cylinder (blank: none)",
         xlim=(0, 180),
     )
-    leg = ax.legend(fontsize=7, loc="lower left", framealpha=0.8)
-    leg.get_frame().set_facecolor("0.9")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, frameon=False)
     fig.suptitle(f"vine_plan maps: {design.name}", fontsize=13)
     fig.tight_layout()
     return fig

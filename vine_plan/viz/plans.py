@@ -14,23 +14,32 @@ from vine_plan.viz.common import motor_panel, offsets_panel, pressure_panel, pyp
 from vine_plan.viz.robot2d import draw_base, draw_robot, draw_thing, place_label, view_axes
 
 
+def _gravity_note(robot, roll_rad: float = 0.0) -> str:
+    g = [round(v, 3) + 0.0 for v in robot.gravity_at_roll(roll_rad)]  # + 0.0: no "-0"
+    turned = f"base turned {math.degrees(roll_rad):.0f}°, " if roll_rad else ""
+    return f" ({turned}gravity along ({g[0]:g}, {g[1]:g}, {g[2]:g}) in the base frame)"
+
+
 def _layout(title: str):
+    import textwrap
+
+    title = "\n".join(textwrap.wrap(title, 140))  # a long title wraps: every figure keeps its width
     plt = pyplot()
-    fig = plt.figure(figsize=(16, 10.5))
+    fig = plt.figure(figsize=(18, 10.5))
     gs = fig.add_gridspec(4, 2, height_ratios=[0.28, 1, 1, 1], width_ratios=[1, 1.05], hspace=0.42, wspace=0.18)
     left = (fig.add_subplot(gs[0:2, 0]), fig.add_subplot(gs[2:4, 0]))
     strip = fig.add_subplot(gs[0, 1])
     right = [fig.add_subplot(gs[k, 1], sharex=strip) for k in (1, 2, 3)]
     fig.suptitle(title, fontsize=12)
-    fig.subplots_adjust(bottom=0.12, top=0.93)
+    fig.subplots_adjust(bottom=0.12, top=0.93, left=0.05, right=0.86)  # the timelines' legends to the right
     return fig, left, strip, right
 
 
-def _timelines(robot, plan, strip, right) -> None:
+def _timelines(robot, plan, strip, right, payloads=()) -> None:
     segment_strip(strip, seg_tuples(plan), plan.duration_s)
     motor_panel(right[0], plan)
     pressure_panel(right[1], robot, plan)
-    offsets_panel(right[2], robot, plan)
+    offsets_panel(right[2], robot, plan, payloads=payloads)
     for ax in right[:2]:
         ax.tick_params(labelbottom=False)
 
@@ -114,7 +123,7 @@ def plan_figure(robot, plan, title: str = "", source=None):
     limits, beside the timelines."""
     from vine_plan.models.kinematics import TipState
 
-    fig, left, strip, right = _layout(title or f"{plan.kind} plan")
+    fig, left, strip, right = _layout((title or f"{plan.kind} plan") + _gravity_note(robot))
     start, end = _state(plan, "start"), _state(plan, "end")
     support = next(
         (st.get("support_mm") for st in (plan.summary or {}).get("steps", ()) if st.get("kind") == "brace"), None
@@ -122,16 +131,20 @@ def plan_figure(robot, plan, title: str = "", source=None):
     for ax, view in zip(left, ("top", "side"), strict=True):
         draw_base(ax, robot, view)
         draw_robot(ax, robot, start, {}, view, color="0.7", label="start pose", tools=False)
-        for k, seg in enumerate(_inflations(plan)):  # the decisive poses: fingers inflated at the tip
+        draw_robot(ax, robot, end, _pressures_at(plan, plan.duration_s), view, label="end pose")
+        for k, seg in enumerate(_inflations(plan)):  # the decisive poses: fingers inflated, drawn on top
             t = seg.t_start_s + seg.duration_s
             st = TipState(np.asarray(seg.end["tip_mm"]) * MM, seg.end["zeta_mm"] * MM)
             color = pyplot().get_cmap("Dark2")(k % 8)
-            draw_robot(ax, robot, st, _pressures_at(plan, t), view, color=color, label=f"at {t:.1f} s ({seg.kind})")
-        draw_robot(ax, robot, end, _pressures_at(plan, plan.duration_s), view, label="end pose")
+            label = f"at {t:.1f} s ({seg.kind})"
+            draw_robot(ax, robot, st, _pressures_at(plan, t), view, color=color, label=label, markers=False)
         _tip_path(ax, plan, view)
         for th in source.things if source else ():
             name = th.shape.name.rsplit("/", 1)[-1]
-            draw_thing(ax, th.shape, view, label=name.replace("_", " "))
+            if name.endswith("_pose"):  # where a placed object should end up: an outline, not a body
+                draw_thing(ax, th.shape, view, label=name.replace("_", " "), fill=False, ls="--", lw=1.6, alpha=0.9)
+            else:
+                draw_thing(ax, th.shape, view, label=name.replace("_", " "))
         _span_limits(ax, robot, plan, view, support)
         view_axes(ax, view)
         if view == "top":
@@ -146,10 +159,11 @@ def grasp_figure(robot, result):
     timelines with the release marked."""
     from vine_plan.models.kinematics import TipState
 
-    plan, ch, obj = result.plan, result.chosen.solution, result.obj
+    plan, ch = result.plan, result.chosen.solution
+    obj = result.chosen.obj  # as the robot sees it: at an approach roll the base frame is the turned one
     title = (
         f"{ch.mode} grasp of {obj.name} with {ch.finger_set}: robustness {ch.robustness:.2f}, "
-        f"force margin {result.force.margin_n:.2f} N"
+        f"force margin {result.force.margin_n:.2f} N" + _gravity_note(robot, ch.roll_rad)
     )
     fig, left, strip, right = _layout(title)
     ax = left[0]
@@ -272,7 +286,7 @@ def delivery_figure(robot, prob, sched):
     plan = sched.plan
     fig, left, strip, right = _layout(
         f"delivery {prob.name}: {sched.total_time_s:.2f} s, "
-        f"{'optimal' if sched.optimal else 'heuristic'} ({sched.method})"
+        f"{'optimal' if sched.optimal else 'heuristic'} ({sched.method})" + _gravity_note(robot)
     )
     # each delivery ends where its payload reaches the target: the body there, per payload
     releases = [s for s in plan.segments if s.kind.startswith("deliver") or "release" in s.kind]
@@ -315,6 +329,6 @@ def delivery_figure(robot, prob, sched):
             place_label(ax, tag, xy, fontsize=7, color=color)
         if view == "top":
             _views_legend(fig, ax)
-    _timelines(robot, plan, strip, right)
+    _timelines(robot, plan, strip, right, [(p.name, p.material_m) for p in prob.payloads])
     right[2].set_title("payloads and tools on the membrane: a payload leaves at the distal opening", fontsize=9)
     return fig

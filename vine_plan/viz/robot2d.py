@@ -8,7 +8,7 @@ import numpy as np
 
 from vine_plan.units import KPA, MM
 
-VIEWS = {"top": ((2, 0), "top view (z–x)"), "side": ((2, 1), "side view (z–y, gravity −y)")}
+VIEWS = {"top": ((2, 0), "view along −y (z–x plane)"), "side": ((2, 1), "view along x (z–y plane)")}
 TOOL_MARKERS = {"finger_set": "s", "camera": "^", "payload": "o"}
 
 
@@ -22,7 +22,18 @@ def view_axes(ax, view: str, title: str = "") -> None:
     ax.grid(alpha=0.3)
 
 
-def draw_robot(ax, robot, state, pressures_pa: dict, view: str, color="tab:blue", label=None, bending=None, tools=True):
+def draw_robot(
+    ax,
+    robot,
+    state,
+    pressures_pa: dict,
+    view: str,
+    color="tab:blue",
+    label=None,
+    bending=None,
+    tools=True,
+    markers=True,
+):
     """The body's outline (the two wall lines bounding the view, round the torus), the tail
     (dashed), the finger sets as their axes at their pressure, and every other tool as a marker."""
     from vine_plan.models.kinematics import membrane_point
@@ -37,6 +48,7 @@ def draw_robot(ax, robot, state, pressures_pa: dict, view: str, color="tab:blue"
         ax.plot(pts[:, i] / MM, pts[:, j] / MM, color=color, lw=1.8, label=label if k == 0 else None)
     tail = membrane_point(robot, state, np.linspace(-3.0, -half, 60), 0.0)
     ax.plot(tail[:, i] / MM, tail[:, j] / MM, color=color, lw=0.9, ls="--", label=f"{label}: tail" if label else None)
+    # (``markers=False``: deployed fingers only, the other tools are drawn at another pose)
     if not tools:
         return
     colors = pyplot_colors()
@@ -47,8 +59,13 @@ def draw_robot(ax, robot, state, pressures_pa: dict, view: str, color="tab:blue"
             if lines is not None:
                 for k, ln in enumerate(lines):
                     lab = f"{tool.name} at {p / KPA:.0f} kPa" if k == 0 and label else None
-                    ax.plot(ln[:, i] / MM, ln[:, j] / MM, color="tab:orange", lw=3.5, solid_capstyle="round", label=lab)
+                    c = colors(n_tool % 10)
+                    ax.plot(ln[:, i] / MM, ln[:, j] / MM, color=c, lw=3.5, solid_capstyle="round", label=lab)
                 continue
+            if markers is False:
+                continue
+        elif markers is False:
+            continue
         q = membrane_point(robot, state, float(state.zeta_m) + tool.material_m, tool.azimuth_rad)
         ax.plot(
             q[i] / MM,
@@ -127,10 +144,12 @@ def place_label(ax, text: str, xy, **kw) -> None:
     """Annotate ``xy`` with ``text`` at the first offset where it overprints no other label."""
     r = ax.figure.canvas.get_renderer()
     taken = [t.get_window_extent(r) for t in ax.texts if t.get_text().strip()]
+    inside = ax.get_window_extent(r)
     for dx, dy in OFFSETS:
         t = ax.annotate(text, xy, xytext=(dx, dy), textcoords="offset points", ha="left" if dx > 0 else "right", **kw)
         box = t.get_window_extent(r)
-        if not any(box.overlaps(b) for b in taken):
+        within = inside.x0 <= box.x0 and box.x1 <= inside.x1 and inside.y0 <= box.y0 and box.y1 <= inside.y1
+        if within and not any(box.overlaps(b) for b in taken):
             return
         t.remove()
     ax.annotate(text, xy, xytext=OFFSETS[0], textcoords="offset points", **kw)

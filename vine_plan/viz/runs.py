@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from vine_plan.errors import InvalidInputError
 from vine_plan.units import MM
 from vine_plan.viz.common import AXIS_STYLES, phase_lines, pyplot, segment_strip
 
@@ -31,9 +30,9 @@ def run_figure(records: list[dict], robot=None):
 
     robot = robot or default_robot()
     plt = pyplot()
-    ticks = [r for r in records if r.get("type") == "tick"]
-    if not ticks:
-        raise InvalidInputError("the log has no tick records to plot")
+    from vine_plan.exec.telemetry import ticks_of
+
+    ticks = ticks_of(records)
     t = np.array([r["t"] for r in ticks])
     cmd = np.array([r["cmd"] for r in ticks], float)
     meas = np.array([r["meas"] for r in ticks], float)
@@ -41,6 +40,7 @@ def run_figure(records: list[dict], robot=None):
     end = float(t[-1])
     fig = plt.figure(figsize=(15, 12))
     n_kinds = len({r.get("event") for r in records if r.get("type") == "event"})
+    fig.subplots_adjust(top=0.95, bottom=0.05, left=0.14, right=0.86)
     gs = fig.add_gridspec(6, 1, height_ratios=[0.45, 1.2, 1, 0.8, 0.9, 0.25 + 0.12 * n_kinds], hspace=0.55)
     strip = fig.add_subplot(gs[0])
     axs = [fig.add_subplot(gs[k], sharex=strip) for k in range(1, 5)]
@@ -90,19 +90,14 @@ def run_figure(records: list[dict], robot=None):
         kinds.setdefault(what, []).append(te)
         for ax in axs:
             ax.axvline(te, color="tab:red", lw=0.9, ls=":", gid="event")  # explained by the events panel
-    for k, (what, times) in enumerate(kinds.items()):
-        ev.plot(times, [k] * len(times), "v", color="tab:red", gid="event")
-        right = times[0] > 0.6 * end
-        label = (
-            f"{what} ({times[0]:.2f} s)"
-            if len(times) == 1
-            else f"{what} ×{len(times)} ({times[0]:.2f}–{times[-1]:.2f} s)"
-        )
-        ev.annotate(label, (times[0], k), xytext=(-6 if right else 6, 0), textcoords="offset points",
-                    fontsize=7, color="tab:red", ha="right" if right else "left", va="center")  # fmt: skip
-    marks = list(kinds)
-    ev.set(yticks=[], ylim=(-0.7, max(len(marks), 1) - 0.3), xlabel="time [s]", title="events (red dotted lines above)")
-    ev.title.set_fontsize(8)
+    rows = []
+    for k, (what, times) in enumerate(kinds.items()):  # each kind of event on its own row, named on the axis
+        ev.plot(times, [k] * len(times), "v", color="tab:red", gid="event", clip_on=False)
+        when = f"{times[0]:.2f} s" if len(times) == 1 else f"×{len(times)}, {times[0]:.2f}–{times[-1]:.2f} s"
+        rows.append(f"{what} ({when})")
+    ev.set_yticks(range(len(rows)), rows, fontsize=7)
+    ev.set(ylim=(-0.7, max(len(rows), 1) - 0.3), xlabel="time [s]")
+    ev.set_title("events (also the red dotted lines above)" if rows else "events: none", fontsize=8)
     for ax in axs:
         ax.tick_params(labelbottom=False)  # one time axis, labelled under the events panel
         phase_lines(ax, _phases(records))
@@ -110,4 +105,6 @@ def run_figure(records: list[dict], robot=None):
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0), borderaxespad=0.2)
     if summ:
         fig.suptitle(f"run: {summ['status']}" + (f" — {summ['reason']}" if summ.get("reason") else ""), fontsize=11)
+    else:
+        fig.suptitle("run: the log ends without a summary (the run was cut off, or is still running)", fontsize=11)
     return fig
