@@ -238,7 +238,7 @@ def robot_shapes(
             )
         )
         for i, f in enumerate(WALL_AZIMUTHS_RAD, start=1):
-            rot = _rotation_to(np.array([-math.sin(f), math.cos(f), 0.0]))
+            rot = rotation_to(np.array([-math.sin(f), math.cos(f), 0.0]))
             c = ((rb + 0.022) * math.cos(f), (rb + 0.022) * math.sin(f), 0.022)
             out.append(
                 Shape(
@@ -252,7 +252,7 @@ def robot_shapes(
     return out
 
 
-def _rotation_to(z: np.ndarray) -> np.ndarray:
+def rotation_to(z: np.ndarray) -> np.ndarray:
     """A rotation whose third column is the unit vector ``z``."""
     z = z / np.linalg.norm(z)
     a = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -366,12 +366,12 @@ def object_shape(name: str, geo: dict, opacity: float | None = None, color=COLOR
     if geo["shape"] == "cylinder":
         d = {
             "center": c,
-            "rotation": _rotation_to(axis),
+            "rotation": rotation_to(axis),
             "radius": geo["diameter_mm"] * MM / 2,
             "height": geo["length_mm"] * MM,
         }
         return Shape(name, "cylinder", color, d, opacity)
-    rot = np.asarray(geo["edges"], float).T if "edges" in geo else _rotation_to(axis)
+    rot = np.asarray(geo["edges"], float).T if "edges" in geo else rotation_to(axis)
     return Shape(
         name, "box", color, {"center": c, "rotation": rot, "size": np.asarray(geo["size_mm"], float) * MM}, opacity
     )
@@ -419,3 +419,38 @@ def moved(shape: Shape, offset: np.ndarray) -> Shape:
     d = dict(shape.data)
     d["center"] = np.asarray(d["center"], float) + offset
     return Shape(shape.name, shape.kind, shape.color, d, shape.opacity)
+
+
+def cylinder_mesh(d: dict, n: int = 32) -> tuple[np.ndarray, np.ndarray]:
+    """A closed cylinder (``center``, ``rotation``, ``radius``, ``height`` along the rotation's z) as
+    vertices and faces."""
+    rot, c, r, h = np.asarray(d["rotation"], float), np.asarray(d["center"], float), d["radius"], d["height"]
+    a = np.linspace(0, 2 * math.pi, n, endpoint=False)
+    ring = np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros(n)])
+    local = np.vstack([ring - [0, 0, h / 2], ring + np.array([0, 0, h / 2]), [[0, 0, -h / 2], [0, 0, h / 2]]])
+    faces = []
+    for j in range(n):
+        k = (j + 1) % n
+        faces += [(j, k, n + k), (j, n + k, n + j), (2 * n, k, j), (2 * n + 1, n + j, n + k)]
+    return c + local @ rot.T, np.array(faces, dtype=np.uint32)
+
+
+def box_mesh(d: dict) -> tuple[np.ndarray, np.ndarray]:
+    """A box (``center``, ``rotation``, edge lengths ``size``) as vertices and faces."""
+    rot, c, s = np.asarray(d["rotation"], float), np.asarray(d["center"], float), np.asarray(d["size"], float)
+    corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)]) * s
+    faces = [
+        (0, 1, 3),
+        (0, 3, 2),
+        (4, 6, 7),
+        (4, 7, 5),
+        (0, 4, 5),
+        (0, 5, 1),
+        (2, 3, 7),
+        (2, 7, 6),
+        (0, 2, 6),
+        (0, 6, 4),
+        (1, 5, 7),
+        (1, 7, 3),
+    ]
+    return c + corners @ rot.T, np.array(faces, dtype=np.uint32)

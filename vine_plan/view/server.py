@@ -24,7 +24,7 @@ import numpy as np
 from vine_plan.errors import InvalidInputError
 from vine_plan.io import atomic_write_bytes
 from vine_plan.units import KPA, MM
-from vine_plan.view.scene import Shape, robot_shapes
+from vine_plan.view.scene import Shape, box_mesh, cylinder_mesh, robot_shapes, rotation_to
 from vine_plan.view.sources import ViewSource, carry_offset
 
 CONNECT_TIMEOUT_S = 90.0
@@ -82,39 +82,6 @@ def _quat(rot: np.ndarray) -> np.ndarray:
     return tf.SO3.from_matrix(np.asarray(rot, float)).wxyz
 
 
-def _cylinder_mesh(d: dict, n: int = 32) -> tuple[np.ndarray, np.ndarray]:
-    """A closed cylinder along the third column of ``rotation``, as vertices and faces."""
-    rot, c, r, h = np.asarray(d["rotation"], float), np.asarray(d["center"], float), d["radius"], d["height"]
-    a = np.linspace(0, 2 * math.pi, n, endpoint=False)
-    ring = np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros(n)])
-    local = np.vstack([ring - [0, 0, h / 2], ring + np.array([0, 0, h / 2]), [[0, 0, -h / 2], [0, 0, h / 2]]])
-    faces = []
-    for j in range(n):
-        k = (j + 1) % n
-        faces += [(j, k, n + k), (j, n + k, n + j), (2 * n, k, j), (2 * n + 1, n + j, n + k)]
-    return c + local @ rot.T, np.array(faces, dtype=np.uint32)
-
-
-def _box_mesh(d: dict) -> tuple[np.ndarray, np.ndarray]:
-    rot, c, s = np.asarray(d["rotation"], float), np.asarray(d["center"], float), np.asarray(d["size"], float)
-    corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)]) * s
-    faces = [
-        (0, 1, 3),
-        (0, 3, 2),
-        (4, 6, 7),
-        (4, 7, 5),
-        (0, 4, 5),
-        (0, 5, 1),
-        (2, 3, 7),
-        (2, 7, 6),
-        (0, 2, 6),
-        (0, 6, 4),
-        (1, 5, 7),
-        (1, 7, 3),
-    ]
-    return c + corners @ rot.T, np.array(faces, dtype=np.uint32)
-
-
 class Viewer:
     """A viser server showing one source; ``show(t)`` puts the scene at time ``t`` [s]."""
 
@@ -139,7 +106,7 @@ class Viewer:
         self.server.scene.add_light_ambient("/lights/ambient", intensity=0.9)
         self.server.scene.add_light_directional("/lights/key", intensity=1.8, position=(1.0, -1.5, 2.5))
         self.server.scene.add_light_directional("/lights/fill", intensity=0.6, position=(-1.5, 1.0, 1.0))
-        floor = _rotation_to_up(self.up)  # the grid is a floor under the robot, normal to gravity
+        floor = rotation_to(self.up)  # the grid is a floor under the robot, normal to gravity
         below = -(src.robot.body_radius_m * 2.5) * self.up
         self.server.scene.add_grid(
             "/grid", width=3.0, height=3.0, cell_size=0.1, plane="xy", wxyz=_quat(floor), position=tuple(below)
@@ -193,7 +160,7 @@ class Viewer:
         """Add a shape, or move the one of that name (viser updates props in place)."""
         sc, d, h = self.server.scene, shape.data, self.handles.get(shape.name)
         if shape.kind in ("cylinder", "box"):
-            v, f = _cylinder_mesh(d) if shape.kind == "cylinder" else _box_mesh(d)
+            v, f = cylinder_mesh(d) if shape.kind == "cylinder" else box_mesh(d)
             shape = Shape(shape.name, "mesh", shape.color, {"vertices": v, "faces": f}, shape.opacity)
             d = shape.data
         if h is not None and getattr(h, "_vp_kind", None) == shape.kind:
@@ -337,13 +304,6 @@ def world_up(robot, roll_rad: float = 0.0) -> np.ndarray:
     ``roll_rad`` (a grasp approached at a roll)."""
     g = -np.asarray(robot.gravity_at_roll(roll_rad), float)
     return g / np.linalg.norm(g)
-
-
-def _rotation_to_up(up: np.ndarray) -> np.ndarray:
-    """A rotation whose third column is ``up`` (the grid's xy plane becomes the floor)."""
-    from vine_plan.view.scene import _rotation_to
-
-    return _rotation_to(up)
 
 
 def _look_quat(position: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:

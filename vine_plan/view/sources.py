@@ -21,11 +21,11 @@ from vine_plan.view.scene import (
     Shape,
     Thing,
     Timeline,
-    _rotation_to,
     carried_interval,
     closed_interval,
     object_geometry,
     object_shape,
+    rotation_to,
 )
 
 SUFFIXES = {".json": "plan", ".toml": "task", ".jsonl": "run", ".viser": "recording"}
@@ -79,7 +79,7 @@ def load_source(
     if plan_path is not None and kind != "run":
         raise InvalidInputError(f"view: --plan {plan_path}: only a run log takes the plan it ran")
     if kind == "task":
-        return _task_source(path, robot)
+        return _task_source(path, robot, fps)
     robot = robot or default_robot()
     if kind == "plan":
         plan = _plan(path, robot)
@@ -164,11 +164,11 @@ def _plan_source(robot: RobotSpec, plan, name: str, fps: float) -> ViewSource:
     return src
 
 
-def _task_source(path, robot: RobotSpec | None) -> ViewSource:
+def _task_source(path, robot: RobotSpec | None, fps: float) -> ViewSource:
     from vine_plan.planning.task_file import load_and_plan_task
 
     robot, res = load_and_plan_task(path, robot)
-    return task_source(robot, res, path)
+    return task_source(robot, res, path, fps)
 
 
 def task_source(robot: RobotSpec, res, path, fps: float = 10.0) -> ViewSource:
@@ -238,7 +238,7 @@ def _support(robot: RobotSpec, tl: Timeline, step: int) -> Thing:
     side /= np.linalg.norm(side)
     r, height = 0.015, 0.6
     c = tip + side * (r + 0.002)
-    rot = _rotation_to(up)
+    rot = rotation_to(up)
     shape = Shape(
         f"/things/support_{step}",
         "cylinder",

@@ -97,9 +97,9 @@ def draw_thing(ax, shape, view: str, label=None, **kw) -> None:
         c = np.asarray(d["center"]) / MM
         ax.add_patch(mp.Circle((c[i], c[j]), d["radius"] / MM, label=label, **style))
         return
-    from vine_plan.view.server import _box_mesh, _cylinder_mesh
+    from vine_plan.view.scene import box_mesh, cylinder_mesh
 
-    v, _ = _cylinder_mesh(d) if shape.kind == "cylinder" else _box_mesh(d)
+    v, _ = cylinder_mesh(d) if shape.kind == "cylinder" else box_mesh(d)
     pts = v[:, [i, j]] / MM
     hull = _hull(pts)
     ax.add_patch(mp.Polygon(hull, closed=True, label=label, **style))
