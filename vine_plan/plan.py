@@ -91,6 +91,13 @@ class Plan:
         """Total duration [s]."""
         return float(self.motor_t_s[-1]) if len(self.motor_t_s) else 0.0
 
+    def pressure_kpa_at(self, t_s: float) -> dict[str, float]:
+        """Pressure setpoint per channel at time ``t_s`` [kPa] (linear between the 50 Hz samples)."""
+        return {
+            ch: float(np.interp(t_s, self.pressure_t_s, self.pressure_kpa[:, k]))
+            for k, ch in enumerate(self.pressure_channels)
+        }
+
     def to_dict(self) -> dict[str, Any]:
         """JSON form."""
         return {

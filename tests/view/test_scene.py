@@ -184,6 +184,10 @@ def test_what_the_checker_broke_is_refused_in_one_line(plan_file, tmp_path, caps
     ticks = [i for i, r in enumerate(recs) if r["type"] == "tick"]
     bad = lines[ticks[3]].replace('"t":', '"t":NaN,"x":', 1)
     nan.write_text("\n".join([*lines[: ticks[3]], bad, *lines[ticks[3] + 1 :]]))
+    noferr = tmp_path / "noferr.jsonl"
+    noferr.write_text(
+        "\n".join([*lines[: ticks[3]], lines[ticks[3]].replace('"ferr_mm"', '"ferr"', 1), *lines[ticks[3] + 1 :]])
+    )
     busy = socket.socket()
     busy.bind(("127.0.0.1", 0))
     busy.listen()
@@ -197,6 +201,7 @@ def test_what_the_checker_broke_is_refused_in_one_line(plan_file, tmp_path, caps
         (["view", str(log), "--plan", str(other), "--duration", "1"], "the log is of another plan"),
         (["view", str(nan), "--duration", "1"], "t = nan"),
         (["log", "plot", str(nan), "-o", str(tmp_path / "x.png")], "t = nan"),
+        (["log", "plot", str(noferr), "-o", str(tmp_path / "x.png")], "ferr_mm = None"),
     ]
     try:
         for argv, needle in cases:

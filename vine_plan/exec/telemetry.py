@@ -88,14 +88,41 @@ def ticks_of(records: list[dict], where: str = "run log") -> list[dict]:
         if not isinstance(t, (int, float)) or isinstance(t, bool) or not math.isfinite(t) or t < last:
             raise InvalidInputError(f"{where}: tick {k}: t = {t!r}: must be a finite time, never decreasing")
         last = t
-        for key in ("cmd", "meas"):
+        for key, what in (("cmd", "encoder counts"), ("meas", "encoder counts"), ("ferr_mm", "errors [mm]")):
             v = r.get(key)
             ok = isinstance(v, list) and len(v) == 5
             ok = ok and all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v)
             if not ok:
-                raise InvalidInputError(f"{where}: tick {k}: {key} = {v!r}: must be five finite encoder counts")
+                raise InvalidInputError(f"{where}: tick {k}: {key} = {v!r}: must be five finite {what}")
         for key in ("p_meas_kpa", "p_cmd_kpa"):
             for ch, p in (r.get(key) or {}).items():
                 if not isinstance(p, (int, float)) or not math.isfinite(p):
                     raise InvalidInputError(f"{where}: tick {k}: {key}.{ch} = {p!r}: must be a finite pressure")
     return ticks
+
+
+def phases_of(records: list[dict]) -> list[tuple[float, float, str]]:
+    """(start, end, kind) of the segments a run finished, and of the one it stopped in (from its
+    summary) [s]."""
+    out, t0 = [], 0.0
+    for r in records:
+        if r.get("type") == "event" and r.get("event") == "segment_done":
+            out.append((t0, float(r["t_s"]), str(r.get("kind", ""))))
+            t0 = float(r["t_s"])
+        elif r.get("type") == "summary" and r.get("segment_kind") and float(r.get("t_s", t0)) > t0:
+            out.append((t0, float(r["t_s"]), f"{r['segment_kind']} (stopped)"))
+    return out
+
+
+def events_of(records: list[dict]) -> list[tuple[float, str]]:
+    """(time, what) of a run's events, segment ends and the tolerances record apart, and its end
+    (``end: <status>``) when the log has a summary [s]."""
+    out = [
+        (float(r["t_s"]), r["event"] + (f" {r['fault']}" if r.get("fault") else ""))
+        for r in records
+        if r.get("type") == "event" and r.get("event") not in ("segment_done", "tolerances") and "t_s" in r
+    ]
+    out += [
+        (float(r["t_s"]), f"end: {r.get('status', '')}") for r in records if r.get("type") == "summary" and "t_s" in r
+    ]
+    return out

@@ -120,13 +120,7 @@ def plan_timeline(robot: RobotSpec, plan, fps: float = FPS) -> Timeline:
     t = _frame_times(plan.duration_s, fps)
     idx = np.clip(np.searchsorted(plan.motor_t_s, t - 1e-9), 0, len(plan.motor_t_s) - 1)
     states, resid = fk_states(robot, plan.motor_travel_mm[idx] * MM)
-    pressures = [
-        {
-            ch: float(np.interp(ti, plan.pressure_t_s, plan.pressure_kpa[:, k])) * KPA
-            for k, ch in enumerate(plan.pressure_channels)
-        }
-        for ti in t
-    ]
+    pressures = [{ch: p * KPA for ch, p in plan.pressure_kpa_at(ti).items()} for ti in t]
     segs = [(s.t_start_s, s.t_start_s + s.duration_s, s.kind, s.note) for s in plan.segments]
     return Timeline(t, states, pressures, segs, fk_residual_mm=resid)
 
@@ -134,7 +128,7 @@ def plan_timeline(robot: RobotSpec, plan, fps: float = FPS) -> Timeline:
 def run_timeline(robot: RobotSpec, records: list[dict], fps: float = FPS) -> Timeline:
     """Frames of a run log: commanded and measured states from the drives' counts, measured
     pressures, and the run's events and end (``summary``) on the timeline."""
-    from vine_plan.exec.telemetry import ticks_of
+    from vine_plan.exec.telemetry import events_of, phases_of, ticks_of
 
     ticks = ticks_of(records)
     tt = np.array([float(r["t"]) for r in ticks])
@@ -145,18 +139,8 @@ def run_timeline(robot: RobotSpec, records: list[dict], fps: float = FPS) -> Tim
     states, r1 = fk_states(robot, cmd)
     measured, _ = fk_states(robot, meas)
     pressures = [{ch: float(v) * KPA for ch, v in ticks[i].get("p_meas_kpa", {}).items()} for i in idx]
-    events, segs, seg_start = [], [], 0.0
-    for r in records:
-        if r.get("type") == "event":
-            label = r.get("event", "event") + "".join(
-                f" {r[k]}" for k in ("kind", "fault", "axis", "reason") if isinstance(r.get(k), str)
-            )
-            events.append((float(r.get("t_s", 0.0)), label))
-            if r.get("event") == "segment_done":
-                segs.append((seg_start, float(r["t_s"]), str(r.get("kind", "")), ""))
-                seg_start = float(r["t_s"])
-        elif r.get("type") == "summary":
-            events.append((float(r.get("t_s", tt[-1])), f"end: {r.get('status', '')} {r.get('reason', '')}".strip()))
+    events = events_of(records)
+    segs = [(a, b, kind, "") for a, b, kind in phases_of(records)]
     if not any(r.get("type") == "summary" for r in records):
         events.append((float(tt[-1]), "the log ends here without a summary (the run was cut off)"))
     return Timeline(t, states, pressures, segs, measured=measured, events=events, fk_residual_mm=r1)
@@ -169,11 +153,11 @@ def _frame_of(state: TipState, robot: RobotSpec):
     return p - robot.torus_radius_m * n, n
 
 
-def _grid_faces(rows: int, cols: int, closed: bool = True) -> np.ndarray:
+def _grid_faces(rows: int, cols: int) -> np.ndarray:
     """Triangles of a (rows × cols) vertex grid, wrapping around the columns."""
     faces = []
     for i in range(rows - 1):
-        for j in range(cols if closed else cols - 1):
+        for j in range(cols):
             a, b = i * cols + j, i * cols + (j + 1) % cols
             c, d = a + cols, b + cols
             faces += [(a, b, d), (a, d, c)]
@@ -187,9 +171,15 @@ def _ring(robot: RobotSpec, n: np.ndarray, phis: np.ndarray) -> np.ndarray:
 
 
 def robot_shapes(
-    robot: RobotSpec, state: TipState, pressures_pa: dict, prefix: str = "/robot", measured: bool = False
+    robot: RobotSpec,
+    state: TipState,
+    pressures_pa: dict,
+    prefix: str = "/robot",
+    measured: bool = False,
+    bending: dict | None = None,
 ) -> list[Shape]:
-    """The robot at one state and set of pressures (see the module docstring)."""
+    """The robot at one state and set of pressures (see the module docstring); ``bending`` as in
+    :func:`tool_shapes`."""
     g, n = _frame_of(state, robot)
     rb, rt = robot.body_radius_m, robot.torus_radius_m
     phis = np.linspace(0.0, 2 * math.pi, AZIMUTHS, endpoint=False)
@@ -248,7 +238,7 @@ def robot_shapes(
                     {"center": c, "rotation": rot, "radius": 0.022, "height": 0.06},
                 )
             )
-    out += tool_shapes(robot, state, pressures_pa, prefix)
+    out += tool_shapes(robot, state, pressures_pa, prefix, bending)
     return out
 
 

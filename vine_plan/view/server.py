@@ -196,16 +196,13 @@ class Viewer:
 
     def shapes_at(self, t: float) -> list[Shape]:
         """Everything in the scene at time ``t`` [s]."""
-        from vine_plan.view.scene import moved, tool_shapes
+        from vine_plan.view.scene import moved
 
         src, tl = self.src, self.src.timeline
         i = tl.index_at(t)
         state, p = tl.states[i], tl.pressures_pa[i]
-        out = robot_shapes(src.robot, state, p)
-        if src.bending_rad and src.on_object(t):  # on the object the fingers bend only as far as the grasp
-            out = [s for s in out if "/tools/" not in s.name] + tool_shapes(
-                src.robot, state, p, bending=src.bending_rad
-            )
+        on = src.bending_rad if src.on_object(t) else None  # on the object: bent only as far as the grasp
+        out = robot_shapes(src.robot, state, p, bending=on)
         if tl.measured is not None:
             out += robot_shapes(src.robot, tl.measured[i], p, prefix="/measured", measured=True)
         out += [moved(th.shape, carry_offset(src, th, t)) for th in src.things]
@@ -228,7 +225,7 @@ class Viewer:
             self.info.content = self._info(t)
 
     def _info(self, t: float) -> str:
-        tl, robot = self.src.timeline, self.src.robot
+        tl = self.src.timeline
         i = tl.index_at(t)
         st = tl.states[i]
         seg = tl.segment_at(t)
@@ -247,7 +244,6 @@ class Viewer:
             past = [w for te, w in tl.events if te <= t + 1e-9]
             if past:
                 lines.append(f"last event: {past[-1]}")
-        del robot
         return "\n\n".join(lines)
 
     def wait_for_client(self, timeout_s: float = CONNECT_TIMEOUT_S):

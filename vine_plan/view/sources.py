@@ -89,7 +89,10 @@ def load_source(
 
     records = read_log(path)
     src = ViewSource(f"run {Path(path).name}", "run", robot, run_timeline(robot, records, fps))
-    if not any(r.get("type") == "summary" for r in records):
+    summ = next((r for r in records if r.get("type") == "summary"), None)
+    if summ is not None and summ.get("reason"):
+        src.notes.append(f"the run ended {summ.get('status', '')}: {summ['reason']}")
+    if summ is None:
         src.notes.append("the log ends without a summary: the run was cut off (or is still running)")
     if plan_path is None:
         src.notes.append("no object: give --plan PLAN.json to show the plan's object")

@@ -44,18 +44,21 @@ def _timelines(robot, plan, strip, right, payloads=()) -> None:
         ax.tick_params(labelbottom=False)
 
 
-def _state(plan, which: str):
+def _state(d: dict):
+    """A plan's state dict (``tip_mm``, ``zeta_mm``) as a TipState."""
     from vine_plan.models.kinematics import TipState
 
-    d = plan.start if which == "start" else plan.segments[-1].end
-    return TipState(np.asarray(d["tip_mm"], float) * MM, d["zeta_mm"] * MM)
+    return TipState.from_mm(d["tip_mm"], d["zeta_mm"])
 
 
 def _pressures_at(plan, t: float) -> dict:
-    return {
-        ch: float(np.interp(t, plan.pressure_t_s, plan.pressure_kpa[:, k])) * KPA
-        for k, ch in enumerate(plan.pressure_channels)
-    }
+    """The plan's pressure setpoints at ``t`` [Pa]."""
+    return {ch: p * KPA for ch, p in plan.pressure_kpa_at(t).items()}
+
+
+def _arrow(ax, xy, vec, **style) -> None:
+    """An arrow from ``xy`` along ``vec`` (data units)."""
+    ax.annotate("", (xy[0] + vec[0], xy[1] + vec[1]), xy, arrowprops={"arrowstyle": "->", **style})
 
 
 def _tip_path(ax, plan, view: str) -> None:
@@ -96,7 +99,7 @@ def _span_limits(ax, robot, plan, view: str, support_mm: float | None) -> None:
     from vine_plan.viz.robot2d import VIEWS
 
     (i, j), _ = VIEWS[view]
-    end = _state(plan, "end")
+    end = _state(plan.segments[-1].end)
     pb = _pressures_at(plan, plan.duration_s).get("body", 0.0)
     limit = max_unsupported_span(robot, pb, 0.0, launch_angle(end.tip_m, -np.asarray(robot.gravity_dir)))
     if not math.isfinite(limit) or limit > 5.0:
@@ -121,10 +124,8 @@ def plan_figure(robot, plan, title: str = "", source=None):
     """A task (or any) plan: the robot at its start and end, its tools, the task's objects, place
     targets and supports (``source``: a :class:`vine_plan.view.sources.ViewSource`), and the span
     limits, beside the timelines."""
-    from vine_plan.models.kinematics import TipState
-
     fig, left, strip, right = _layout((title or f"{plan.kind} plan") + _gravity_note(robot))
-    start, end = _state(plan, "start"), _state(plan, "end")
+    start, end = _state(plan.start), _state(plan.segments[-1].end)
     support = next(
         (st.get("support_mm") for st in (plan.summary or {}).get("steps", ()) if st.get("kind") == "brace"), None
     )
@@ -134,7 +135,7 @@ def plan_figure(robot, plan, title: str = "", source=None):
         draw_robot(ax, robot, end, _pressures_at(plan, plan.duration_s), view, label="end pose")
         for k, seg in enumerate(_inflations(plan)):  # the decisive poses: fingers inflated, drawn on top
             t = seg.t_start_s + seg.duration_s
-            st = TipState(np.asarray(seg.end["tip_mm"]) * MM, seg.end["zeta_mm"] * MM)
+            st = _state(seg.end)
             color = pyplot().get_cmap("Dark2")(k % 8)
             label = f"at {t:.1f} s ({seg.kind})"
             draw_robot(ax, robot, st, _pressures_at(plan, t), view, color=color, label=label, markers=False)
@@ -169,7 +170,7 @@ def grasp_figure(robot, result):
     ax = left[0]
     state = TipState(ch.tip_m, ch.zeta_m)
     draw_base(ax, robot, "top")
-    draw_robot(ax, robot, _state(plan, "start"), {}, "top", color="0.7", label="start pose", tools=False)
+    draw_robot(ax, robot, _state(plan.start), {}, "top", color="0.7", label="start pose", tools=False)
     pressures = {robot.tool(ch.finger_set).pressure_channel: ch.finger_pressure_pa, "body": ch.body_pressure_pa}
     draw_robot(ax, robot, state, pressures, "top", label="grasp pose", bending={ch.finger_set: ch.bending_rad})
     _tip_path(ax, plan, "top")
@@ -235,22 +236,12 @@ def _cross_section(ax, robot, result) -> None:
         p = np.asarray(c["point_mm"]) * MM - g
         f = np.array([np.dot(c["force_n"], u), np.dot(c["force_n"], n)])
         px, py = p @ u / MM, p @ n / MM
-        ax.annotate(
-            "",
-            (px + f[0] * scale, py + f[1] * scale),
-            (px, py),
-            arrowprops={"arrowstyle": "->", "color": "k", "lw": 1.2},
-        )
+        _arrow(ax, (px, py), f * scale, color="k", lw=1.2)
         ax.plot(px, py, "k.", ms=5, label="contact forces (20 mm = largest)" if k == 0 else None)
     w = np.asarray(geo["weight_n"])
     com = np.asarray(geo["center_of_mass_mm"]) * MM - g
     cx, cy = com @ u / MM, com @ n / MM
-    ax.annotate(
-        "",
-        (cx + w[0] * scale, cy + w[1] * scale),
-        (cx, cy),
-        arrowprops={"arrowstyle": "->", "color": "tab:blue", "lw": 1.5},
-    )
+    _arrow(ax, (cx, cy), w[:2] * scale, color="tab:blue", lw=1.5)
     ax.plot(cx, cy, "+", color="tab:blue", ms=8, label="weight at the centre of mass")
     text = (
         f"force margin {force.margin_n:.2f} N (holds the weight: {'yes' if force.holds_weight else 'no'})\n"
@@ -281,8 +272,6 @@ def delivery_figure(robot, prob, sched):
     """Deliveries: every target with its tolerance circle (used ones numbered in delivery
     order), the body at each release, and the payloads' membrane offsets against the distal
     opening over time."""
-    from vine_plan.models.kinematics import TipState
-
     plan = sched.plan
     fig, left, strip, right = _layout(
         f"delivery {prob.name}: {sched.total_time_s:.2f} s, "
@@ -296,9 +285,9 @@ def delivery_figure(robot, prob, sched):
 
         (i, j), _ = VIEWS[view]
         draw_base(ax, robot, view)
-        draw_robot(ax, robot, _state(plan, "start"), {}, view, color="0.7", label="start pose", tools=False)
+        draw_robot(ax, robot, _state(plan.start), {}, view, color="0.7", label="start pose", tools=False)
         for k, s in enumerate(releases):
-            st = TipState(np.asarray(s.end["tip_mm"]) * MM, s.end["zeta_mm"] * MM)
+            st = _state(s.end)
             draw_robot(
                 ax,
                 robot,

@@ -8,18 +8,6 @@ from vine_plan.units import MM
 from vine_plan.viz.common import AXIS_STYLES, phase_lines, pyplot, segment_strip
 
 
-def _phases(records: list[dict]) -> list[tuple[float, float, str]]:
-    """The segments the run finished, and the one it stopped in (from the summary)."""
-    out, t0 = [], 0.0
-    for r in records:
-        if r.get("type") == "event" and r.get("event") == "segment_done":
-            out.append((t0, float(r["t_s"]), str(r.get("kind", ""))))
-            t0 = float(r["t_s"])
-        elif r.get("type") == "summary" and r.get("segment_kind") and float(r.get("t_s", t0)) > t0:
-            out.append((t0, float(r["t_s"]), f"{r['segment_kind']} (stopped)"))
-    return out
-
-
 def run_figure(records: list[dict], robot=None):
     """Phases and events; commanded (thick, pale) and measured (thin) travel per axis; following
     error against the tolerance; the tip's error (forward kinematics of both); pressures."""
@@ -30,7 +18,7 @@ def run_figure(records: list[dict], robot=None):
 
     robot = robot or default_robot()
     plt = pyplot()
-    from vine_plan.exec.telemetry import ticks_of
+    from vine_plan.exec.telemetry import events_of, phases_of, ticks_of
 
     ticks = ticks_of(records)
     t = np.array([r["t"] for r in ticks])
@@ -44,7 +32,7 @@ def run_figure(records: list[dict], robot=None):
     gs = fig.add_gridspec(6, 1, height_ratios=[0.45, 1.2, 1, 0.8, 0.9, 0.25 + 0.12 * n_kinds], hspace=0.55)
     strip = fig.add_subplot(gs[0])
     axs = [fig.add_subplot(gs[k], sharex=strip) for k in range(1, 5)]
-    segment_strip(strip, _phases(records), end)
+    segment_strip(strip, phases_of(records), end)
     colors = plt.get_cmap("tab10")
     cmd_mm, meas_mm = counts_to_travel(robot, cmd) / MM, counts_to_travel(robot, meas) / MM
     for k, a in enumerate(AXES):
@@ -79,11 +67,8 @@ def run_figure(records: list[dict], robot=None):
         if pt:
             axs[3].plot(*zip(*pt, strict=True), color=c, lw=0.9, ls="--", label=f"{ch} commanded")
     axs[3].set(ylabel="pressure [kPa]", title="pressures")
-    events = [r for r in records if r.get("type") == "event" and r.get("event") not in ("segment_done", "tolerances")]
     summ = next((r for r in records if r.get("type") == "summary"), None)
-    marks = [(float(r["t_s"]), r["event"] + (f" {r['fault']}" if r.get("fault") else "")) for r in events if "t_s" in r]
-    if summ is not None:
-        marks.append((float(summ.get("t_s", end)), f"end: {summ['status']}"))
+    marks = events_of(records)
     ev = fig.add_subplot(gs[5], sharex=strip)
     kinds: dict[str, list[float]] = {}
     for te, what in marks:  # one row per kind of event: labels never overprint
@@ -100,7 +85,7 @@ def run_figure(records: list[dict], robot=None):
     ev.set_title("events (also the red dotted lines above)" if rows else "events: none", fontsize=8)
     for ax in axs:
         ax.tick_params(labelbottom=False)  # one time axis, labelled under the events panel
-        phase_lines(ax, _phases(records))
+        phase_lines(ax, phases_of(records))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0), borderaxespad=0.2)
     if summ:
