@@ -4,7 +4,7 @@ The paper gives the finger tables' end points (100 deg at 50 kPa for N_p = 16; b
 force 1.9 N and 1.25 N at 50 kPa), the fingertip stiffness end points (0.01 -> 0.07 N/mm)
 and grasp outcomes, but not the fingers' inflated thickness, the straight standoff
 between the membrane and the pleats (the bonded module border), nor how far a finger base
-may pivot before a caged object escapes. This script searches those three constants,
+may pivot before its anchor strings stop it. This script searches those three constants,
 shared by every finger design and object (no per-object constant), within physically
 sensible bounds, and scores each candidate by the outcomes of every grasp problem in
 ``problems/grasp`` (each file's ``expected`` table is the paper's outcome):
@@ -35,12 +35,14 @@ from concurrent.futures import ProcessPoolExecutor
 from importlib import resources
 from pathlib import Path
 
-THICKNESS_MM = (8.0, 10.0, 12.0, 14.0)
-"""Inflated finger diameter: a flat-fabric pleated finger of ~20 mm width inflates to 8-14 mm."""
+THICKNESS_MM = (8.0, 12.0, 16.0, 20.0)
+"""Inflated finger diameter: up to about 20 mm (paper S7: the finger's proximal opening is
+30 mm, its corolla's internal diameter 40 mm)."""
 STANDOFF_MM = (0.0, 5.0, 10.0)
 """Straight standoff of the bonded module border before the pleats."""
 PIVOT_DEG = (10.0, 20.0, 30.0)
-"""Largest elastic pivot of a finger base before a caged object escapes."""
+"""The anchor strings' limit of outward base rotation (Fig. 5A); the credited pivot is also
+bounded by the 20 mm of tip travel the stiffness was measured over."""
 ROOT = Path(__file__).resolve().parent.parent
 PROBLEMS = sorted((ROOT / "problems" / "grasp").glob("*.toml"))
 
@@ -61,7 +63,7 @@ def _robot_dir(thickness: float, standoff: float, pivot: float) -> Path:
         text = _set(_set(f.read_text(encoding="utf-8"), "thickness_mm", thickness), "base_standoff_mm", standoff)
         (d / f.name).write_text(text, encoding="utf-8")
         robot = robot.replace(f'design = "{f.name[:-5]}"', f'design = "{f.name}"')
-    coupling = _set((data / "body_coupling.toml").read_text(encoding="utf-8"), "max_pivot_deg", pivot)
+    coupling = _set((data / "body_coupling.toml").read_text(encoding="utf-8"), "anchor_limit_deg", pivot)
     (d / "coupling.toml").write_text(coupling, encoding="utf-8")
     robot = re.sub(r'coupling_file = \{ value = "builtin"', 'coupling_file = { value = "coupling.toml"', robot)
     (d / "robot.toml").write_text(robot, encoding="utf-8")
@@ -97,9 +99,9 @@ def main(argv=None) -> int:
     grid = list(itertools.product(THICKNESS_MM, STANDOFF_MM, PIVOT_DEG))
     with ProcessPoolExecutor(args.workers) as pool:
         results = list(pool.map(evaluate, grid))
-    print(f"{'thickness_mm':>12}{'standoff_mm':>12}{'pivot_deg':>10}{'met':>6}{'min_margin_n':>14}")
+    print(f"{'thickness_mm':>12}{'standoff_mm':>12}{'anchor_deg':>11}{'met':>6}{'min_margin_n':>14}")
     for r in results:
-        print(f"{r['point'][0]:>12g}{r['point'][1]:>12g}{r['point'][2]:>10g}{r['met']:>6}{r['min_margin_n']:>14.3f}")
+        print(f"{r['point'][0]:>12g}{r['point'][1]:>12g}{r['point'][2]:>11g}{r['met']:>6}{r['min_margin_n']:>14.3f}")
     full = {r["point"] for r in results if r["met"] == len(PROBLEMS)}
     axes = (THICKNESS_MM, STANDOFF_MM, PIVOT_DEG)
 
@@ -118,7 +120,7 @@ def main(argv=None) -> int:
     best = max(results, key=lambda r: (r["met"], neighbours(r["point"]), r["min_margin_n"]))
     h, s0, piv = best["point"]
     print(
-        f"\nchosen: thickness {h:g} mm, standoff {s0:g} mm, pivot {piv:g} deg: {best['met']}/{len(PROBLEMS)} met, "
+        f"\nchosen: thickness {h:g} mm, standoff {s0:g} mm, anchor limit {piv:g} deg: {best['met']}/{len(PROBLEMS)} met, "
         f"{neighbours(best['point'])} grid neighbours meeting every outcome too"
     )
     for row in best["rows"]:
@@ -130,7 +132,7 @@ def main(argv=None) -> int:
         "source": "python benchmarks/fit_estimates.py (grid search; every grasp outcome of problems/grasp)",
         "thickness_mm": h,
         "base_standoff_mm": s0,
-        "max_pivot_deg": piv,
+        "anchor_limit_deg": piv,
         "outcomes_met": best["met"],
         "outcomes": len(PROBLEMS),
         "min_margin_n": round(best["min_margin_n"], 4),
@@ -138,7 +140,7 @@ def main(argv=None) -> int:
         "grid": {
             "thickness_mm": list(THICKNESS_MM),
             "base_standoff_mm": list(STANDOFF_MM),
-            "max_pivot_deg": list(PIVOT_DEG),
+            "anchor_limit_deg": list(PIVOT_DEG),
         },
         "residuals": [
             {k: v for k, v in r.items() if v is not None} | {"margin_n": round(r["margin_n"] or 0.0, 4)}
@@ -155,7 +157,7 @@ def main(argv=None) -> int:
             text = _set(_set(f.read_text(encoding="utf-8"), "thickness_mm", h), "base_standoff_mm", s0)
             atomic_write_text(f, text)
         c = data / "body_coupling.toml"
-        atomic_write_text(c, _set(c.read_text(encoding="utf-8"), "max_pivot_deg", piv))
+        atomic_write_text(c, _set(c.read_text(encoding="utf-8"), "anchor_limit_deg", piv))
         print("wrote the chosen values into the finger and coupling files")
     return 0 if best["met"] == len(PROBLEMS) else 1
 

@@ -391,6 +391,23 @@ class Table:
                 raise t.error(k, v, f"unknown expectation; allowed keys: {allowed}")
         return out
 
+    def known_disagreement(self, expected: dict | None, key: str = "known_disagreement") -> dict | None:
+        """A problem's stated disagreement between the paper's outcome and the model:
+        ``{keys = [expected keys the model does not meet], reason = "why"}``; None when absent.
+        Its keys must be expectations of the file, and the reason must be written out."""
+        if not self.has(key):
+            return None
+        t = self.sub(key)
+        keys = t.strings("keys", min_len=1, max_len=64)
+        reason = t.string("reason", max_len=4096)
+        t.finish()
+        for k in keys:
+            if k not in (expected or {}):
+                raise t.error("keys", list(keys), f"{k!r} is not a key of this file's expected table")
+        if len(reason.strip()) < 20:
+            raise t.error("reason", reason, "must say why the model disagrees with the paper (20 characters or more)")
+        return {"keys": tuple(keys), "reason": reason.strip()}
+
     def items(self) -> Iterator[tuple[str, Any]]:
         """Every (key, value), marking all known (for free-form tables checked by the caller)."""
         for k, v in self.data.items():

@@ -141,18 +141,34 @@ def test_coupling_data_is_replaceable(tmp_path):
     f.write_text(
         "[stiffness]\nbody_pressure_kpa=[5,40]\nstiffness_n_mm=[0.02,0.08]\n"
         "[pullout]\nbody_pressure_kpa=[5,40]\nenclosure_n=[2,5]\nfingertip_n=[1,2]\n"
-        "[pivot]\nreference_length_mm=120\nmax_pivot_deg=15\nfinger_rigidity_ratio=10\n"
+        "[pivot]\nanchor_limit_deg=15\nfinger_rigidity_ratio=10\n"
         "[torus]\ncontact_area_mm2=500\n"
     )
     c = load_coupling(str(f))
-    assert c.max_pivot_rad == pytest.approx(math.radians(15)) and c.torus_contact_area_m2 == pytest.approx(5e-4)
+    assert c.anchor_limit_rad == pytest.approx(math.radians(15)) and c.torus_contact_area_m2 == pytest.approx(5e-4)
+    assert c.measured_travel_m == pytest.approx(0.020)  # the paper's 20 mm when not stated
     assert c.stiffness(5e3) == pytest.approx(20.0) and not c.estimate
     f.write_text(f.read_text().replace("[2,5]", "[5,2]"))
     with pytest.raises(InvalidInputError, match="non-decreasing"):
         load_coupling(str(f))
-    f.write_text(f.read_text().replace("[5,2]", "[2,5]").replace("max_pivot_deg=15", "max_pivot_deg=-3"))
-    with pytest.raises(InvalidInputError, match=r"pivot.max_pivot_deg = -3"):
+    f.write_text(f.read_text().replace("[5,2]", "[2,5]").replace("anchor_limit_deg=15", "anchor_limit_deg=-3"))
+    with pytest.raises(InvalidInputError, match=r"pivot.anchor_limit_deg = -3"):
         load_coupling(str(f))
+
+
+def test_a_pivot_travel_beyond_the_papers_is_credited_only_with_its_measurement(tmp_path):
+    """measured_travel_mm above the paper's 20 mm needs a source naming the measurement."""
+    f = tmp_path / "c.toml"
+    base = (
+        "[stiffness]\nbody_pressure_kpa=[5,40]\nstiffness_n_mm=[0.02,0.08]\n"
+        "[pullout]\nbody_pressure_kpa=[5,40]\nenclosure_n=[2,5]\nfingertip_n=[1,2]\n"
+        "[torus]\ncontact_area_mm2=500\n[pivot]\nanchor_limit_deg=30\nfinger_rigidity_ratio=10\n"
+    )
+    f.write_text(base + "measured_travel_mm=35\n")
+    with pytest.raises(InvalidInputError, match=r"pivot.measured_travel_mm = 35.*measured_travel_source"):
+        load_coupling(str(f))
+    f.write_text(base + 'measured_travel_mm=35\nmeasured_travel_source="our bench, 2027-01, 40 mm stroke"\n')
+    assert load_coupling(str(f)).measured_travel_m == pytest.approx(0.035)
 
 
 @pytest.mark.parametrize(

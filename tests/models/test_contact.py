@@ -4,15 +4,20 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vine_plan.models.contact import (
     Config,
     FingerGeom,
+    credited_pivot,
     finger_axis,
     finger_contacts,
     finger_normal_capacity,
     friction_margin,
     penetrations,
+    pivot_stiffness,
+    tip_travel,
     torsion_lever,
     torus_gap,
 )
@@ -52,13 +57,70 @@ def test_friction_margin_casadi_agrees_with_floats():
     assert float(f(v)) == pytest.approx(friction_margin(*v, eps=1e-6), abs=1e-15)
 
 
-def test_finger_contacts_use_the_normal_capacity_law():
-    """A finger contact's largest normal force is (F_block L + s M_p) / lever, as its method and the law say."""
-    cfg = Config(120 * DEG, 0.5, 30e3, 5e3, 0.06, 1.0)
-    for share in (1.0, 0.4):
-        for c in finger_contacts(R, DESIGN, FG, _ball(0.05), cfg, share):
-            law = finger_normal_capacity(c.m_block, share * c.m_passive, c.lever_m)
-            assert c.max_normal_n == law == c.normal_capacity(share)
+def test_finger_contacts_use_the_normal_capacity_law_at_their_own_pivots():
+    """A finger contact's largest normal force is (F_block L + k_rot φ) / lever at its planned pivot
+    (at the credited pivot under a disturbance), at most the object's limit; its passive moment is
+    the stiffness times its pivot, and none without a pivot."""
+    k_rot = float(pivot_stiffness(R, DESIGN, 5e3, 30e3))
+    for pivots in ((0.0, 0.0), (0.05, 0.02)):
+        cfg = Config(120 * DEG, 0.5, 30e3, 5e3, 0.06, 1.0, pivots)
+        for limit in (math.inf, 0.3):
+            for c, phi in zip(finger_contacts(R, DESIGN, FG, _ball(0.05), cfg, limit), pivots, strict=True):
+                assert c.pivot_rad == phi and c.m_passive == pytest.approx(k_rot * phi, rel=1e-12)
+                assert c.m_credit == pytest.approx(k_rot * credited_pivot(R, DESIGN), rel=1e-12)
+                law = min(finger_normal_capacity(c.m_block, c.m_passive, c.lever_m), limit)
+                assert c.max_normal_n == law == c.normal_capacity()
+                assert c.normal_capacity(True) == min(finger_normal_capacity(c.m_block, c.m_credit, c.lever_m), limit)
+                assert c.moment_range() == (c.m_active, c.m_active + c.m_passive)
+
+
+def test_the_pivot_stiffness_is_the_measured_tip_stiffness_times_the_fingers_own_length_squared():
+    """k_rot = k_tip(P_body) L² at the measuring finger pressure, for each finger length (the 70-mm
+    set does not borrow the 120-mm lever), never stiffer above it, softer below it."""
+    from vine_plan.models.body import coupling_of
+
+    k_tip = coupling_of(R).stiffness(40e3)
+    for name in ("fingers_120", "fingers_70"):
+        d = finger_of(R, name)
+        assert pivot_stiffness(R, d, 40e3, 50e3) == pytest.approx(k_tip * d.length_m**2, rel=1e-12)
+        assert pivot_stiffness(R, d, 40e3, 80e3) == pytest.approx(k_tip * d.length_m**2, rel=1e-12)
+        assert pivot_stiffness(R, d, 40e3, 20e3) < k_tip * d.length_m**2
+    assert k_tip == pytest.approx(70.0, rel=1e-9)  # paper Fig. 5F: 0.07 N/mm at 40 kPa
+
+
+def test_the_credited_pivot_is_the_anchor_limit_or_the_measured_tip_travel():
+    """φ_credit = min(anchor limit, 20 mm / L): a pivot is credited no further than the tip travel the
+    stiffness was measured over (paper S12)."""
+    from vine_plan.models.body import coupling_of
+
+    c = coupling_of(R)
+    for name in ("fingers_120", "fingers_70"):
+        d = finger_of(R, name)
+        phi = credited_pivot(R, d)
+        assert phi == pytest.approx(min(c.anchor_limit_rad, 0.020 / d.length_m), rel=1e-12)
+        assert tip_travel(d, phi) <= 0.020 + 1e-12
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    toroid=st.floats(0.1, 3.0),
+    bend=st.floats(0.0, 1.7),
+    phi=st.floats(0.0, 0.4),
+    frac=st.floats(0.0, 1.0),
+)
+def test_a_pivot_turns_the_whole_finger_about_its_base(toroid, bend, phi, frac):
+    """The deflected finger is the free one rotated by −φ about its base point: every point keeps
+    its distance from the base, its heading drops by φ, and the base does not move."""
+    from vine_plan.models.contact import finger_base, finger_point
+
+    bx, by, h0 = finger_base(FG, toroid)
+    assert finger_base(FG, toroid, phi)[:2] == (bx, by) and finger_base(FG, toroid, phi)[2] == pytest.approx(h0 - phi)
+    x0, y0, hh0 = finger_point(FG, toroid, bend, frac)
+    x1, y1, hh1 = finger_point(FG, toroid, bend, frac, phi)
+    c, s = math.cos(-phi), math.sin(-phi)
+    rx, ry = bx + c * (x0 - bx) - s * (y0 - by), by + s * (x0 - bx) + c * (y0 - by)
+    assert (x1, y1) == pytest.approx((rx, ry), abs=1e-12)
+    assert hh1 == pytest.approx(hh0 - phi, abs=1e-12)
 
 
 def test_torus_gap_is_the_distance_to_the_tube():

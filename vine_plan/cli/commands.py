@@ -476,13 +476,15 @@ def bench(args) -> Result:
     rows, wall, _ = _run_files(args, "bench", evaluate_problem, args.workers or 2)
     summ = summarize(rows)
     if args.csv:
-        _write_csv(args.csv, rows, ["name", "kind", "expected", "got", "metric", "passed", "solve_time_ms", "source"])
+        _write_csv(
+            args.csv, rows, ["name", "kind", "expected", "got", "metric", "passed", "status", "solve_time_ms", "source"]
+        )
     if args.update_readme:
         command = f"vine-plan bench {args.path} --update-readme {args.update_readme}"
         update_readme(Path(args.update_readme), markdown(rows, summ, command))
     out = {"problems": rows, "summary": summ, "wall_s": round(wall, 3), "csv": args.csv}
     if summ["failed"]:
-        failed = [Path(r["name"]).name for r in rows if not r["passed"]]
+        failed = [Path(r["name"]).name for r in rows if r["status"] == "FAIL"]
         out["error"] = f"bench: outcomes differ from their expectations: {', '.join(failed)}"
         return out, 1
     return out, 0

@@ -295,15 +295,15 @@ def log_plot(d: dict) -> list[str]:
 
 def bench(d: dict) -> list[str]:
     """Text for ``bench``."""
-    out = [f"{'problem':<40}{'kind':<12}{'result':<7}{'ms':>9}  metric / difference"]
+    out = [f"{'problem':<40}{'kind':<12}{'result':<19}{'ms':>9}  metric / difference"]
     for r in d["problems"]:
         name = Path(r["name"]).as_posix().split("problems/")[-1]
-        result = "pass" if r["passed"] else "FAIL"
         detail = r["metric"] if r["passed"] else r["got"]
-        out.append(f"{name[-39:]:<40}{r['kind']:<12}{result:<7}{r['solve_time_ms']:>9.0f}  {detail}")
+        out.append(f"{name[-39:]:<40}{r['kind']:<12}{r['status']:<19}{r['solve_time_ms']:>9.0f}  {detail}")
     s = d["summary"]
     out.append(
-        f"{s['passed']} passed, {s['failed']} failed; solve time p50 {s['p50_ms']:.0f} ms, p95 {s['p95_ms']:.0f} ms"
+        f"{s['passed']} passed, {s['failed']} failed, {s['disagrees_known']} disagree (known); "
+        f"solve time p50 {s['p50_ms']:.0f} ms, p95 {s['p95_ms']:.0f} ms"
     )
     if d.get("csv"):
         out.append(f"results written to {d['csv']}")

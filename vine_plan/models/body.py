@@ -167,10 +167,12 @@ class Coupling:
     pullout_fingertip: Cubic
     """Fingertip-grasp pull-out [N] of body pressure [Pa] (reference data, Fig. 5G; the
     planner's forces come from :mod:`vine_plan.models.contact`, which reproduces its trend)."""
-    reference_length_m: float
-    """Length of the finger whose tip stiffness was measured [m] (k_rot = k_tip L_ref²)."""
-    max_pivot_rad: float
-    """Largest elastic pivot of a finger base before a caged object escapes [rad]."""
+    anchor_limit_rad: float
+    """Largest outward pivot of a finger base the anchor strings allow [rad] (an estimate
+    unless measured)."""
+    measured_travel_m: float
+    """Fingertip travel over which the stiffness was measured [m] (paper S12: 20 mm); a pivot
+    whose tip travel exceeds it is not credited."""
     finger_rigidity_ratio: float
     """Finger bending stiffness over the interface's at the measuring pressure [-]."""
     torus_contact_area_m2: float
@@ -179,6 +181,11 @@ class Coupling:
     """True when (part of) the data are estimates."""
     source: str
     """The file the data came from."""
+
+
+PAPER_TRAVEL_MM = 20.0
+"""Stage displacement over which the paper fitted the fingertip stiffness [mm] (S12, Methods:
+"a linear fit to the force-displacement response over this 20 mm displacement window")."""
 
 
 def parse_coupling(data: dict, where: str) -> Coupling:
@@ -198,8 +205,17 @@ def parse_coupling(data: dict, where: str) -> Coupling:
     check_monotone_table(where, "pullout.body_pressure_kpa", pp, "pullout.enclosure_n", enc, "N")
     check_monotone_table(where, "pullout.body_pressure_kpa", pp, "pullout.fingertip_n", tip, "N")
     pv = r.sub("pivot", required=True)
-    ref_len = pv.number("reference_length_mm", "mm", lo=1, hi=1000)
-    max_pivot = pv.number("max_pivot_deg", "deg", lo=0, lo_open=True, hi=90)
+    anchor = pv.number("anchor_limit_deg", "deg", lo=0, lo_open=True, hi=90)
+    travel = pv.number("measured_travel_mm", "mm", lo=0, lo_open=True, hi=1000, default=PAPER_TRAVEL_MM)
+    travel_source = pv.string("measured_travel_source", default="", empty=True)
+    if travel > PAPER_TRAVEL_MM and not travel_source.strip():
+        raise field_error(
+            where,
+            "pivot.measured_travel_mm",
+            travel,
+            f"a travel beyond the paper's measured {PAPER_TRAVEL_MM:g} mm (S12) needs pivot.measured_travel_source "
+            "naming the measurement",
+        )
     rigidity = pv.number("finger_rigidity_ratio", "-", lo=0, lo_open=True, hi=1e6)
     pv.string("source", default="", empty=True)
     pv.finish()
@@ -214,8 +230,8 @@ def parse_coupling(data: dict, where: str) -> Coupling:
         stiffness=Cubic.pchip([x * KPA for x in ps], [v * 1e3 for v in k]),
         pullout_enclosure=Cubic.pchip([x * KPA for x in pp], enc),
         pullout_fingertip=Cubic.pchip([x * KPA for x in pp], tip),
-        reference_length_m=ref_len * 1e-3,
-        max_pivot_rad=math.radians(max_pivot),
+        anchor_limit_rad=math.radians(anchor),
+        measured_travel_m=travel * 1e-3,
         finger_rigidity_ratio=rigidity,
         torus_contact_area_m2=area * 1e-6,
         estimate=estimate,

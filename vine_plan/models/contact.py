@@ -23,18 +23,22 @@ Force laws on a finger contact (force on the object f, normal N, friction T, S,
 torsion τ):
 
 - friction cone with a soft patch: ‖(T, S, τ/e)‖ ≤ μ N, e = (2/3) a (paper Fig. 5E);
-- the moment of f about the finger's base, in the closing sense, lies in
-  [M_a, M_a + s M_p] (s: the in-plane share of the load, :func:`passive_share`):
+- the moment of f about the finger's base, in the closing sense, is the active squeeze plus
+  the passive pivot's moment, M = M_a + k_rot φ:
   active squeeze from a linear force–stroke law, M_a = F_block(p) L (1 − θ/θ_free(p)):
   zero at the free shape, the blocking moment when fully blocked (paper S10 measures
   F_block at the distal region of a finger blocked from the start);
-  passive caging from the base pivot, M_p = k_rot φ_max: inflated fingers "pivot
-  primarily at their bases under external loading" (paper Results, Fig. 5F), with the
-  pivot stiffness from the measured fingertip stiffness, k_rot = k_tip(P_body) L_ref²
-  (measured with the finger at 50 kPa), softened at lower finger pressure in series
-  with the finger's own stiffness;
-- the normal force is at most (F_block L + M_p) / ℓ at a distance ℓ from the base
-  (an inflated fabric beam cannot push harder along its length).
+  passive pivot: inflated fingers "pivot primarily at their bases under external loading"
+  (paper Results, Fig. 5F). The finger's whole shape turns outward by φ ≥ 0 about its base
+  (its tip moves L φ) and the interface pushes back with k_rot φ, k_rot = k_tip(P_body) L²
+  with the finger's own length L and the measured fingertip stiffness (finger at 50 kPa),
+  softened at lower finger pressure in series with the finger's own stiffness. No moment
+  without the deflection: φ is part of the geometry everywhere. φ is credited up to
+  :func:`credited_pivot`: the anchor strings' limit, and no more tip travel than the
+  stiffness was measured over (20 mm, paper S12);
+- the normal force is at most (F_block L + k_rot φ) / ℓ at a distance ℓ from the base
+  (an inflated fabric beam cannot push harder along its length);
+- every contact's normal force is at most the object's ``max_contact_force_n``.
 
 A torus contact presses with at most P_body·A_T (the membrane's pressure on a contact
 patch of area A_T) inside the same friction cone. Contacts exist only where the bodies
@@ -85,34 +89,39 @@ class FingerGeom(NamedTuple):
         return cls(design.length_m, design.thickness_m, design.standoff_m, offset_rad, torus_radius_m)
 
 
-def finger_base(fg: FingerGeom, toroid_rad):
+def finger_base(fg: FingerGeom, toroid_rad, pivot_rad=0.0):
     """Right finger axis start and base heading: ``(x, y, heading)``: the membrane anchor
-    (:func:`vine_plan.models.torus.finger_base`) moved h/2 along the torus's outward normal."""
+    (:func:`vine_plan.models.torus.finger_base`) moved h/2 along the torus's outward normal;
+    the heading turned outward (clockwise for the right finger) by the pivot φ."""
     o = ops(toroid_rad)
     x, y, heading = torus_anchor(fg.torus_radius_m, toroid_rad, fg.offset_rad)
     h2 = fg.thickness_m / 2
-    return x - h2 * o.cos(toroid_rad), y + h2 * o.sin(toroid_rad), heading
+    return x - h2 * o.cos(toroid_rad), y + h2 * o.sin(toroid_rad), heading - pivot_rad
 
 
-def pleat_start(fg: FingerGeom, toroid_rad):
+def pleat_start(fg: FingerGeom, toroid_rad, pivot_rad=0.0):
     """Where the pleated part begins (end of the standoff): ``(x, y, heading)``."""
-    o = ops(toroid_rad)
-    x, y, h = finger_base(fg, toroid_rad)
+    o = ops(toroid_rad, pivot_rad)
+    x, y, h = finger_base(fg, toroid_rad, pivot_rad)
     return x + fg.standoff_m * o.cos(h), y + fg.standoff_m * o.sin(h), h
 
 
-def finger_point(fg: FingerGeom, toroid_rad, bending_rad, fraction):
-    """Right finger axis point at a fraction of the pleated length (1 = fingertip):
-    ``(x, y, heading)``. Floats, arrays or CasADi."""
-    x0, y0, h0 = pleat_start(fg, toroid_rad)
+def finger_point(fg: FingerGeom, toroid_rad, bending_rad, fraction, pivot_rad=0.0):
+    """Right finger axis point at a fraction of the pleated length (1 = fingertip), the
+    finger turned outward about its base by ``pivot_rad``: ``(x, y, heading)``. Floats,
+    arrays or CasADi."""
+    x0, y0, h0 = pleat_start(fg, toroid_rad, pivot_rad)
     return arc_point(x0, y0, h0, bending_rad / fg.length_m, fraction * fg.length_m)
 
 
-def finger_axis(fg: FingerGeom, toroid_rad: float, bending_rad: float, n: int = 33) -> np.ndarray:
+def finger_axis(
+    fg: FingerGeom, toroid_rad: float, bending_rad: float, n: int = 33, pivot_rad: float = 0.0
+) -> np.ndarray:
     """Right finger axis from its base to its tip, shape (n + 1, 2) [m] (numeric): the base
-    point, then ``n`` points along the pleats."""
+    point, then ``n`` points along the pleats (turned outward by ``pivot_rad``). The left
+    finger at its own pivot is the mirror image of this axis at that pivot."""
     base = np.array(finger_base(fg, float(toroid_rad))[:2])
-    x, y, _ = finger_point(fg, float(toroid_rad), float(bending_rad), np.linspace(0.0, 1.0, n))
+    x, y, _ = finger_point(fg, float(toroid_rad), float(bending_rad), np.linspace(0.0, 1.0, n), float(pivot_rad))
     return np.vstack([base, np.column_stack([x, y])])
 
 
@@ -122,9 +131,9 @@ def ring_points(torus_radius_m: float, k: int = RING_SAMPLES) -> np.ndarray:
     return torus_radius_m * np.column_stack([np.cos(phi), np.zeros(k), np.sin(phi)])
 
 
-def tip_heading(fg: FingerGeom, toroid_rad, bending_rad):
+def tip_heading(fg: FingerGeom, toroid_rad, bending_rad, pivot_rad=0.0):
     """Fingertip heading from +x [rad]."""
-    return math.pi - toroid_rad + fg.offset_rad + bending_rad
+    return math.pi - toroid_rad + fg.offset_rad + bending_rad - pivot_rad
 
 
 def torus_gap(torus_radius_m: float, x, y):
@@ -158,9 +167,12 @@ def finger_set_pose(
     pressure_pa: float,
     n: int = 32,
     bending_rad: float | None = None,
+    pivot_rad: tuple[float, float] = (0.0, 0.0),
 ) -> FingerSetPose:
     """Where a robot's finger set is, in the base frame, at a state and finger pressure: the
-    fingers' axes, at their free shape or at ``bending_rad`` where an object blocks them."""
+    fingers' axes, at their free shape or at ``bending_rad`` where an object blocks them, each
+    turned outward about its base by its pivot (``pivot_rad``: the finger at the set's azimuth,
+    then its pair)."""
     tool = robot.tool(finger_set)
     design = finger_of(robot, finger_set)
     rt = robot.torus_radius_m
@@ -168,11 +180,12 @@ def finger_set_pose(
     check_toroid(theta, f"toroid angle of {finger_set}")
     fg = FingerGeom.of(design, tool.anchor_offset_rad, rt)
     bend = float(design.bending(pressure_pa)) if bending_rad is None else bending_rad
-    right = finger_axis(fg, theta, bend, n)
     lines = np.stack(
         [
-            cross_section_to_base(robot, state, tool.azimuth_rad, right),
-            cross_section_to_base(robot, state, tool.azimuth_rad + math.pi, right),
+            cross_section_to_base(robot, state, tool.azimuth_rad, finger_axis(fg, theta, bend, n, pivot_rad[0])),
+            cross_section_to_base(
+                robot, state, tool.azimuth_rad + math.pi, finger_axis(fg, theta, bend, n, pivot_rad[1])
+            ),
         ]
     )
     return FingerSetPose(theta, lines[:, 0, :], lines[:, -1, :], lines)
@@ -197,26 +210,39 @@ def blocking_moment(design: FingerDesign, pressure_pa):
 
 def pivot_stiffness(robot, design: FingerDesign, body_pressure_pa, finger_pressure_pa):
     """Rotational stiffness of the finger–body interface [N m/rad] (Fig. 5F): the measured
-    fingertip stiffness times L_ref², in series with the finger's own stiffness, which
-    grows with finger pressure (1/ratio of the interface's at the measuring pressure)."""
+    fingertip stiffness times the finger's own length squared (a base rotation φ moves its tip
+    L φ), in series with the finger's own stiffness, which grows with finger pressure
+    (1/ratio of the interface's at the measuring pressure, 50 kPa). Never stiffer than
+    measured: above the measuring pressure the series factor is held at 1."""
     o = ops(body_pressure_pa, finger_pressure_pa)
     c = coupling_of(robot)
-    k_meas = c.stiffness(body_pressure_pa) * c.reference_length_m**2
-    q = o.fmax(finger_pressure_pa / REFERENCE_PRESSURE_PA, 1e-3)
+    k_meas = c.stiffness(body_pressure_pa) * design.length_m**2
+    q = o.fmin(o.fmax(finger_pressure_pa / REFERENCE_PRESSURE_PA, 1e-3), 1.0)
     ratio = c.finger_rigidity_ratio
     return k_meas * (1 + 1 / ratio) * q / (q + 1 / ratio)
 
 
-def passive_moment(robot, design: FingerDesign, body_pressure_pa, finger_pressure_pa):
-    """Largest passive moment of the base pivot before the object escapes [N m]: k_rot φ_max."""
+def passive_moment(robot, design: FingerDesign, body_pressure_pa, finger_pressure_pa, pivot_rad):
+    """Moment of the base pivot turned outward by φ [N m]: k_rot φ (none without deflection)."""
+    return pivot_stiffness(robot, design, body_pressure_pa, finger_pressure_pa) * pivot_rad
+
+
+def credited_pivot(robot, design: FingerDesign) -> float:
+    """Largest pivot [rad] whose moment is credited: the anchor strings' limit, and a tip
+    travel L φ no longer than the stiffness was measured over (paper S12: 20 mm), unless the
+    coupling file states a longer measured travel with its source."""
     c = coupling_of(robot)
-    return pivot_stiffness(robot, design, body_pressure_pa, finger_pressure_pa) * c.max_pivot_rad
+    return min(c.anchor_limit_rad, c.measured_travel_m / design.length_m)
+
+
+def tip_travel(design: FingerDesign, pivot_rad):
+    """Fingertip travel [m] of a base pivot φ, L φ (the measuring lever of Fig. 5F)."""
+    return design.length_m * pivot_rad
 
 
 def finger_normal_capacity(block_moment_nm, passive_moment_nm, lever_m):
     """Largest normal force of a finger contact at ``lever_m`` from the base [N]:
-    (F_block L + M_p) / ℓ, with M_p the passive pivot's moment in use (the in-plane share of
-    the load times :func:`passive_moment`)."""
+    (F_block L + M_p) / ℓ, with M_p the passive pivot's moment."""
     return (block_moment_nm + passive_moment_nm) / lever_m
 
 
@@ -232,15 +258,6 @@ def friction_margin(mu, normal_n, t1_n, t2_n, spin_n, eps: float = 0.0):
     (:func:`torsion_lever`); ``eps`` smooths the norm at zero for an NLP."""
     o = ops(mu, normal_n, t1_n, t2_n, spin_n)
     return mu * normal_n - o.sqrt(t1_n**2 + t2_n**2 + spin_n**2 + eps)
-
-
-def passive_share(load) -> float:
-    """Share of a load (finger frame, shape (3,)) that lies in the finger plane [-]: the base
-    pivots react to in-plane displacement of the object (caging); a load across the plane
-    displaces it along the fingers' width and is carried by friction on the squeeze alone."""
-    load = np.asarray(load, float)
-    total = float(np.linalg.norm(load))
-    return 1.0 if total == 0.0 else float(np.hypot(load[0], load[1])) / total
 
 
 def torus_capacity(robot, body_pressure_pa):
@@ -274,7 +291,8 @@ class Contact(NamedTuple):
     gap_m: float
     """Gap between the bodies there [m] (≤ TOUCH_M: touching)."""
     max_normal_n: float
-    """Largest normal force [N]."""
+    """Largest normal force [N] as planned (the torus cap; a finger's at its planned pivot),
+    at most the object's limit."""
     base: np.ndarray | None = None
     """Finger base point [m], shape (3,), for the moment law (None for the torus)."""
     sign: float = 1.0
@@ -282,21 +300,32 @@ class Contact(NamedTuple):
     m_active: float = 0.0
     """Active squeeze moment M_a about the base [N m]."""
     m_passive: float = 0.0
-    """Passive pivot moment M_p (before the load's in-plane share) [N m]."""
+    """Passive pivot moment at the planned pivot, k_rot φ [N m]."""
+    m_credit: float = 0.0
+    """Passive pivot moment at the credited pivot, k_rot φ_credit [N m]: the most a
+    disturbance can deflect the pivot into."""
     m_block: float = 0.0
     """Blocking moment F_block L [N m]."""
     lever_m: float = 1.0
     """Distance from the finger base to the contact [m]."""
+    pivot_rad: float = 0.0
+    """The finger's planned pivot φ [rad] (its geometry is turned by it)."""
+    limit_n: float = math.inf
+    """The object's largest tolerated contact force [N]."""
 
-    def moment_range(self, share: float) -> tuple[float, float]:
-        """[M_a, M_a + share M_p]: the allowed closing moment of the contact force [N m]."""
-        return self.m_active, self.m_active + share * self.m_passive
+    def moment_range(self, disturbed: bool = False) -> tuple[float, float]:
+        """[M_a, M_a + k_rot φ]: the allowed closing moment of the contact force [N m], at the
+        planned pivot, or with ``disturbed`` at the credited pivot (a disturbance deflects it
+        further, within the measured travel)."""
+        return self.m_active, self.m_active + (max(self.m_credit, self.m_passive) if disturbed else self.m_passive)
 
-    def normal_capacity(self, share: float) -> float:
-        """Largest normal force [N] with ``share`` of the passive pivot (fingers), the torus cap."""
+    def normal_capacity(self, disturbed: bool = False) -> float:
+        """Largest normal force [N]: a finger's at the planned (or credited) pivot, the torus
+        cap; at most the object's limit."""
         if self.base is None:
             return self.max_normal_n
-        return finger_normal_capacity(self.m_block, share * self.m_passive, self.lever_m)
+        m_p = max(self.m_credit, self.m_passive) if disturbed else self.m_passive
+        return min(finger_normal_capacity(self.m_block, m_p, self.lever_m), self.limit_n)
 
 
 class Config(NamedTuple):
@@ -309,57 +338,63 @@ class Config(NamedTuple):
     center_y_m: float
     fraction: float
     """Where on the pleats the right finger's modelled contact lies (1 = fingertip)."""
+    pivot_rad: tuple[float, float] = (0.0, 0.0)
+    """Outward pivot φ of the right and the left finger about their bases [rad]."""
 
 
-def finger_contacts(robot, design, fg: FingerGeom, shape, cfg: Config, share: float = 1.0) -> list[Contact]:
-    """The two finger contacts of a configuration (right, then its mirror image);
-    ``max_normal_n`` with ``share`` of the passive pivot (:func:`passive_share` of the load)."""
+def finger_contacts(robot, design, fg: FingerGeom, shape, cfg: Config, limit_n: float = math.inf) -> list[Contact]:
+    """The two finger contacts of a configuration (right, then the left finger, each at its
+    own pivot); ``limit_n``: the object's largest tolerated contact force [N]."""
     m_a = float(active_moment(design, cfg.finger_pressure_pa, cfg.bending_rad))
-    m_p = float(passive_moment(robot, design, cfg.body_pressure_pa, cfg.finger_pressure_pa))
+    k_rot = float(pivot_stiffness(robot, design, cfg.body_pressure_pa, cfg.finger_pressure_pa))
+    m_credit = k_rot * credited_pivot(robot, design)
     m_b = float(blocking_moment(design, cfg.finger_pressure_pa))
     bx, by, _ = finger_base(fg, cfg.toroid_rad)
     out = []
-    for sign, label in ((1.0, "finger R"), (-1.0, "finger L")):
-        x, y, _ = finger_point(fg, cfg.toroid_rad, cfg.bending_rad, cfg.fraction)
+    for sign, label, phi in ((1.0, "finger R", cfg.pivot_rad[0]), (-1.0, "finger L", cfg.pivot_rad[1])):
+        x, y, _ = finger_point(fg, cfg.toroid_rad, cfg.bending_rad, cfg.fraction, phi)
         q = np.array([sign * x, y, 0.0])
         g = sdf_gradient(shape, q[0], q[1], q[2], cfg.center_y_m)
         gap = float(sdf(shape, q[0], q[1], q[2], cfg.center_y_m)) - fg.thickness_m / 2
         point = q - (fg.thickness_m / 2 + gap) * g
         base = np.array([sign * bx, by, 0.0])
         lever = max(float(np.linalg.norm(point - base)), 1e-3)
-        cap = finger_normal_capacity(m_b, share * m_p, lever)
-        out.append(Contact(label, point, -g, gap, cap, base, sign, m_a, m_p, m_b, lever))
+        m_p = k_rot * float(phi)
+        cap = min(finger_normal_capacity(m_b, m_p, lever), limit_n)
+        out.append(Contact(label, point, -g, gap, cap, base, sign, m_a, m_p, m_credit, m_b, lever, float(phi), limit_n))
     return out
 
 
-def torus_contacts(robot, shape, cfg: Config) -> list[Contact]:
+def torus_contacts(robot, shape, cfg: Config, limit_n: float = math.inf) -> list[Contact]:
     """The torus contacts: one per core-circle sample, gapped where the object is clear."""
     rt = robot.torus_radius_m
-    cap = float(torus_capacity(robot, cfg.body_pressure_pa))
+    cap = min(float(torus_capacity(robot, cfg.body_pressure_pa)), limit_n)
     out = []
     for c in ring_points(rt):
         d = float(sdf(shape, c[0], c[1], c[2], cfg.center_y_m))
         g = sdf_gradient(shape, c[0], c[1], c[2], cfg.center_y_m)
-        out.append(Contact("torus", c - d * g, -g, d - rt, cap))
+        out.append(Contact("torus", c - d * g, -g, d - rt, cap, limit_n=limit_n))
     return out
 
 
 def penetrations(fg: FingerGeom, shape, cfg: Config, n: int = 129) -> dict[str, float]:
-    """Largest penetration [m] (positive = overlap) of each body pair, from dense samples:
-    finger–object, finger–finger (midline), finger–torus (own ring side), object–torus."""
-    axis = finger_axis(fg, cfg.toroid_rad, cfg.bending_rad, n)
+    """Largest penetration [m] (positive = overlap) of each body pair, from dense samples of
+    both fingers at their own pivots: finger–object, finger–finger (midline), finger–torus
+    (own ring side), object–torus."""
+    axes = [finger_axis(fg, cfg.toroid_rad, cfg.bending_rad, n, phi) for phi in cfg.pivot_rad]
     h2 = fg.thickness_m / 2
     rt = fg.torus_radius_m
     obj = min(
-        float(np.min(sdf(shape, s * axis[:, 0], axis[:, 1], 0.0 * axis[:, 1], cfg.center_y_m))) for s in (1.0, -1.0)
+        float(np.min(sdf(shape, s * axis[:, 0], axis[:, 1], 0.0 * axis[:, 1], cfg.center_y_m)))
+        for s, axis in zip((1.0, -1.0), axes, strict=True)
     )
-    pleats = axis[2:]  # beyond the base point, which sits on the membrane
+    pleats = np.vstack([axis[2:] for axis in axes])  # beyond the base point, which sits on the membrane
     torus_d = torus_gap(rt, pleats[:, 0], pleats[:, 1])
     ring = ring_points(rt, 72)
     obj_torus = float(np.min(sdf(shape, ring[:, 0], ring[:, 1], ring[:, 2], cfg.center_y_m))) - rt
     return {
         "finger_object": h2 - obj,
-        "finger_finger": h2 - float(np.min(axis[:, 0])),
+        "finger_finger": h2 - min(float(np.min(axis[:, 0])) for axis in axes),
         "finger_torus": h2 - float(np.min(torus_d)),
         "object_torus": -obj_torus,
     }

@@ -56,6 +56,9 @@ class ObjectSpec:
     """Where the object comes from (paper table, figure)."""
     expected: dict | None = None
     """Optional expected outcome (for benchmark problems)."""
+    known_disagreement: dict | None = None
+    """Expected keys the model is known not to meet, with the reason (``keys``, ``reason``):
+    ``bench`` reports them as ``disagrees (known)``, never as a pass."""
     modes: tuple[str, ...] = ("enclosure", "fingertip")
     """Grasp modes the planner may use (an experiment may prescribe one)."""
     finger_sets: tuple[str, ...] | None = None
@@ -163,6 +166,7 @@ def parse_object(d: dict, where: str = "<object>") -> ObjectSpec:
     sets = r.strings("finger_sets", min_len=1, max_len=64, default=None)
     source = r.string("source", default="", empty=True)
     expected = r.expected("expected", GRASP_EXPECTED)
+    known = r.known_disagreement(expected)
     r.finish()
     spec = ObjectSpec(
         name=name,
@@ -177,6 +181,7 @@ def parse_object(d: dict, where: str = "<object>") -> ObjectSpec:
         max_contact_force_n=fmax,
         source=source,
         expected=expected,
+        known_disagreement=known,
         modes=tuple(modes),
         approach_roll_rad=None if roll is None else math.radians(roll),
         finger_sets=sets,

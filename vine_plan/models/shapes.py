@@ -84,6 +84,22 @@ def sdf(shape, x, y, w, center_y, eps: float = 0.0):
     return _box2(_sabs(l1, eps, o) - a1, cs, eps, o) - rho
 
 
+def support(shape: ShapeParams, direction) -> float:
+    """Support distance [m] of the solid from its centre along a unit finger-frame direction:
+    the largest d·x over the solid (box ⊕ cross-section disc ⊕ ball, added up)."""
+    d = np.asarray(direction, float)
+    e = np.asarray(shape.axes, float).reshape(3, 3)
+    c = e @ d  # the direction in the object's frame
+    a1, a2, a3 = shape.half
+    return float(
+        a1 * abs(c[0])
+        + a2 * abs(c[1])
+        + a3 * abs(c[2])
+        + shape.rho_cs * math.hypot(c[1], c[2])
+        + shape.rho * np.linalg.norm(d)
+    )
+
+
 def sdf_gradient(shape, x, y, w, center_y, h: float = 1e-6) -> np.ndarray:
     """Unit outward normal (the SDF gradient) at numeric points, by central differences,
     shape (..., 3)."""

@@ -1,26 +1,32 @@
 """Contact-force check of a grasp: a second-order-cone program, solved by Clarabel.
 
-The contacts and their force laws are those of :mod:`vine_plan.models.contact` (the
-NLP constrains the same ones). At contact i with inward normal n_i the object receives
-f_i and a torsional moment τ_i n_i, with ‖(f_i − (f_i·n_i) n_i, τ_i / e)‖ ≤ μ f_i·n_i
-(e = (2/3) a, the soft patch's torsion lever), a normal force of at most the contact's
-capacity (zero where the bodies do not touch), and for a finger the moment of f_i about
-its base, in the closing sense, between the active squeeze and the squeeze plus the
-passive pivot's share (the pivots react to the in-plane part of each load case's total
-load).
+The contacts and their force laws are those of :mod:`vine_plan.models.contact` (the NLP
+constrains the same ones). At contact i with inward normal n_i the object receives f_i and
+a torsional moment τ_i n_i, with ‖(f_i − (f_i·n_i) n_i, τ_i / e)‖ ≤ μ f_i·n_i (e = (2/3) a,
+the soft patch's torsion lever); a normal force of at most the contact's capacity and at
+most the object's ``max_contact_force_n`` (the NLP's caps); contacts only where the bodies
+touch; and for a finger the moment of f_i about its base, in the closing sense, between
+the active squeeze M_a and M_a + k_rot φ: at the planned pivot φ for the weight alone, at
+the credited pivot (anchor limit, 20 mm of measured tip travel) under a disturbance, which
+deflects the pivot further (the geometry's change within that travel is neglected).
 
-Load cases: the weight alone (its forces are the ones reported), and the weight plus a
-disturbance λ d for each of seven directions d: ±u, ±n, ±v of the finger frame and the
-pull-out direction (along the tip direction, away from the robot); seven pull-out
-directions give the pull-out force of paper Fig. 5G. The problem maximizes
-the common λ: the grasp's margin, the largest extra load [N] held in every tested
-direction.
+**Load cases.** The weight alone (its forces are the ones reported), and the weight plus
+λ times each unit disturbance wrench of :func:`disturbance_wrenches`: a force through the
+centre of mass along each of ±u, ±n, ±v of the finger frame (+n is the pull-out of paper
+Fig. 5G), and a force across the object at each of its six extremities (the ends of its
+extent along u, n and v, pushed along the other two axes both ways), whose moment about the
+centre of mass grows with the object's size: what a user does to a held object (bumps it,
+pulls it, catches its end).
+
+**margin_n** is the largest λ [N] held in every one of those cases at once: the force, in
+newtons, that the grasp takes on top of its weight whichever of the 30 disturbances it is.
+:attr:`ForceCheck.limiting` names the disturbance that binds.
 
 The program is written in Clarabel's standard conic form (min qᵀx, Ax + s = b, s in a
-product of zero, non-negative and second-order cones) directly: cvxpy would add about
-0.7 s of import and 80 ms of compilation per solve to every plan for the same problem
-(``tests/planning/test_forces.py`` keeps the cvxpy statement of it as the reference the
-two are checked against).
+product of zero, non-negative and second-order cones) directly, as sparse triplets: cvxpy
+would add about 0.7 s of import and 80 ms of compilation per solve to every plan for the
+same problem (``tests/planning/test_forces.py`` keeps the cvxpy statement of it as the
+reference the two are checked against).
 """
 
 from __future__ import annotations
@@ -30,12 +36,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vine_plan.models.contact import RING_SAMPLES, TOUCH_M, Contact, passive_share, torsion_lever
+from vine_plan.models.contact import RING_SAMPLES, TOUCH_M, Contact, torsion_lever
+from vine_plan.models.shapes import support
 
 N_CONTACTS = 2 + RING_SAMPLES
-DIRECTIONS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
-"""Disturbance directions in the finger frame (u, n, v); the pull-out direction +n is the
-third and is also reported on its own."""
+AXES = ("u", "n", "v")
+PULL_OUT = (0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+"""Distal extraction along the tip direction through the centre of mass (a unit wrench,
+finger frame: force, then moment)."""
+LAMBDA_MAX_N = 100.0
+"""Largest margin the program looks for [N]."""
 
 
 @dataclass(frozen=True)
@@ -45,46 +55,49 @@ class ForceCheck:
     holds_weight: bool
     """Whether the contacts can hold the object's weight at all."""
     margin_n: float
-    """Largest extra load held in every tested direction [N] (0 when the weight is not held)."""
+    """Largest extra load held in every disturbance case [N] (0 when the weight is not held)."""
     status: str
-    """cvxpy's status."""
+    """The solver's status, in cvxpy's words."""
     solve_time_ms: float
     """Wall time of the solve [ms]."""
     forces: tuple[tuple[np.ndarray, float], ...] = ()
     """Per contact, the force on the object [N] (finger frame, shape (3,)) and torsion [N m]
-    that hold the weight alone."""
+    that hold the weight alone (zeros where the bodies do not touch)."""
+    limiting: str = ""
+    """The disturbance that limits the margin (its label in :func:`disturbance_wrenches`)."""
+
+
+def disturbance_wrenches(shape, center_y_m: float, com_m) -> tuple[np.ndarray, tuple[str, ...]]:
+    """The unit disturbance wrenches of the margin, shape (30, 6) (force [N], moment about the
+    centre of mass [N m] per newton), finger frame, with a label each: forces through the
+    centre of mass along ±u, ±n, ±v, then forces across the object at its six extremities
+    (centre ± its extent along u, n and v, :func:`vine_plan.models.shapes.support`) along the
+    other two axes, both ways."""
+    com = np.asarray(com_m, float)
+    centre = np.array([0.0, center_y_m, 0.0])
+    eye = np.eye(3)
+    rows, labels = [], []
+    for a in range(3):
+        for s in (1.0, -1.0):
+            rows.append(np.concatenate([s * eye[a], np.zeros(3)]))
+            labels.append(f"{'+' if s > 0 else '-'}{AXES[a]} through the centre of mass")
+    for a in range(3):
+        for s in (1.0, -1.0):
+            d = s * eye[a]
+            end = centre + support(shape, d) * d
+            for b in range(3):
+                if b == a:
+                    continue
+                for t in (1.0, -1.0):
+                    f = t * eye[b]
+                    rows.append(np.concatenate([f, np.cross(end - com, f)]))
+                    labels.append(f"{'+' if t > 0 else '-'}{AXES[b]} at the {'+' if s > 0 else '-'}{AXES[a]} end")
+    return np.array(rows), tuple(labels)
 
 
 def _cross(r) -> np.ndarray:
     x, y, z = r
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
-CASES = 1 + len(DIRECTIONS) + 1
-"""Load cases: the weight alone, then one per disturbance direction."""
-
-
-class _Layout:
-    """Positions in Clarabel's x: λ, then per case the forces (3 per contact) and torsions,
-    then the bounds t ≥ |f| of the weight-alone forces (the objective's regularizer)."""
-
-    lam = 0
-
-    @staticmethod
-    def f(case: int, i: int) -> int:
-        return 1 + case * 4 * N_CONTACTS + 3 * i
-
-    @staticmethod
-    def tau(case: int, i: int) -> int:
-        return 1 + case * 4 * N_CONTACTS + 3 * N_CONTACTS + i
-
-    @staticmethod
-    def t(i: int) -> int:
-        return 1 + CASES * 4 * N_CONTACTS + 3 * i
-
-    @staticmethod
-    def size() -> int:
-        return 1 + CASES * 4 * N_CONTACTS + 3 * N_CONTACTS
 
 
 class _Csc:
@@ -100,75 +113,115 @@ class _Csc:
 
     @classmethod
     def of(cls, dense: np.ndarray) -> _Csc:
-        cols, rows = np.nonzero(dense.T)  # column-major order, rows sorted within each column
-        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=dense.shape[1]))])
-        return cls(dense.shape, indptr.astype(np.int64), rows.astype(np.int64), dense[rows, cols])
+        """From a dense matrix."""
+        rows, cols = np.nonzero(dense)
+        return cls.triplets(dense.shape, rows, cols, dense[rows, cols])
+
+    @classmethod
+    def triplets(cls, shape, rows, cols, vals) -> _Csc:
+        """From (row, column, value) triplets, each position at most once; zeros dropped."""
+        rows, cols, vals = (np.asarray(a) for a in (rows, cols, vals))
+        keep = vals != 0
+        rows, cols, vals = rows[keep], cols[keep], vals[keep].astype(float)
+        order = np.lexsort((rows, cols))  # column-major, rows sorted within each column
+        rows, cols, vals = rows[order], cols[order], vals[order]
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=shape[1]))])
+        return cls(tuple(shape), indptr.astype(np.int64), rows.astype(np.int64), vals)
 
 
-def _solve_socp(geo, caps: np.ndarray, m_hi: np.ndarray, weight_n: np.ndarray, dirs: np.ndarray):
-    """One solve: (status, (λ, forces of the weight-alone case (3, k), torsions (k,))), or
-    (status, None) when Clarabel finds no solution."""
+class _Triplets:
+    """Rows of A and b appended block by block."""
+
+    def __init__(self) -> None:
+        self.r: list = []
+        self.c: list = []
+        self.v: list = []
+        self.b: list[float] = []
+
+    def row(self, cols, vals, rhs: float) -> None:
+        i = len(self.b)
+        self.r.extend([i] * len(cols))
+        self.c.extend(cols)
+        self.v.extend(vals)
+        self.b.append(rhs)
+
+
+def _solve_socp(inp: dict):
+    """One solve: (status, (λ, forces of the weight-alone case (3, k), torsions (k,), the
+    binding case)), or (status, None) when Clarabel finds no solution.
+
+    ``inp``: per touching contact i ``nrm`` (k, 3), ``proj`` (k, 3, 3), ``arm`` (k, 3, 3) (the
+    cross-product matrix of the point about the centre of mass), ``tors`` (k, 3) (e n_i), ``mu``;
+    ``caps`` (k, cases); the finger moment rows ``fingers`` (indices into the contacts),
+    ``row`` (f, 3), ``m_lo`` (f,), ``m_hi`` (f, cases); ``weight`` (3,) and ``wrench``
+    (6, cases) (case 0, the weight alone, has a zero column)."""
     import clarabel
 
-    L = _Layout
-    k = N_CONTACTS
-    n = L.size()
-    n_zero = 6 * CASES
-    n_nonneg = 2 + CASES * (k + 4) + 6 * k
-    n_soc = 5 * CASES * k
-    A = np.zeros((n_zero + n_nonneg + n_soc, n))
-    b = np.zeros(A.shape[0])
-    eye_k = np.tile(np.eye(3), (1, k))
-    arm = np.hstack(geo["arm"])
-    tors = np.array(geo["tors"]).T
-    for j in range(CASES):  # zero cone: force and moment balance per case
-        r, f0, t0 = 6 * j, L.f(j, 0), L.tau(j, 0)
-        A[r : r + 3, f0 : f0 + 3 * k] = eye_k
-        A[r : r + 3, L.lam] = dirs[:, j]
-        b[r : r + 3] = -weight_n
-        A[r + 3 : r + 6, f0 : f0 + 3 * k] = arm
-        A[r + 3 : r + 6, t0 : t0 + k] = tors
-    r = n_zero  # non-negative cone
-    A[r, L.lam], b[r] = 1.0, 100.0  # λ <= 100
-    A[r + 1, L.lam] = -1.0  # λ >= 0
-    r += 2
-    for j in range(CASES):
+    k = len(inp["nrm"])
+    cases = inp["wrench"].shape[1]
+    per = 4 * k  # forces and torsions of one case
+
+    def fcol(j, i):
+        return 1 + j * per + 3 * i
+
+    def tcol(j, i):
+        return 1 + j * per + 3 * k + i
+
+    n = 1 + cases * per + 3 * k  # λ, the cases, then the bounds t ≥ |f| of the weight-alone forces
+    A = _Triplets()
+    for j in range(cases):  # zero cone: force and moment balance per case
+        for a in range(3):
+            cols = [fcol(j, i) + a for i in range(k)] + [0]
+            A.row(cols, [1.0] * k + [inp["wrench"][a, j]], -inp["weight"][a])
+        for a in range(3):
+            cols, vals = [0], [inp["wrench"][3 + a, j]]
+            for i in range(k):
+                cols += [fcol(j, i), fcol(j, i) + 1, fcol(j, i) + 2, tcol(j, i)]
+                vals += [*inp["arm"][i][a], inp["tors"][i][a]]
+            A.row(cols, vals, 0.0)
+    n_zero = len(A.b)
+    A.row([0], [1.0], LAMBDA_MAX_N)  # non-negative cone
+    A.row([0], [-1.0], 0.0)
+    for j in range(cases):
         for i in range(k):  # normal force within capacity
-            A[r + i, L.f(j, i) : L.f(j, i) + 3] = geo["nrm"][i]
-        b[r : r + k] = caps[:, j]
-        r += k
-        for i in range(2):  # the finger's moment between the active squeeze and squeeze + pivot
-            A[r, L.f(j, i) : L.f(j, i) + 3], b[r] = -geo["row"][i], -geo["m_lo"][i]
-            A[r + 1, L.f(j, i) : L.f(j, i) + 3], b[r + 1] = geo["row"][i], m_hi[i, j]
-            r += 2
+            A.row([fcol(j, i) + a for a in range(3)], inp["nrm"][i], inp["caps"][i, j])
+        for f, i in enumerate(inp["fingers"]):  # the finger's moment between squeeze and squeeze + pivot
+            cols = [fcol(j, i) + a for a in range(3)]
+            A.row(cols, -inp["row"][f], -inp["m_lo"][f])
+            A.row(cols, inp["row"][f], inp["m_hi"][f, j])
+    tbase = 1 + cases * per
     for i in range(k):  # t >= ±f in the weight-alone case
-        for sign in (1.0, -1.0):
-            A[r : r + 3, L.t(i) : L.t(i) + 3] = -np.eye(3)
-            A[r : r + 3, L.f(0, i) : L.f(0, i) + 3] = sign * np.eye(3)
-            r += 3
-    for j in range(CASES):  # second-order cones: (μ n·f, P f, τ) per case and contact
+        for a in range(3):
+            for sign in (1.0, -1.0):
+                A.row([tbase + 3 * i + a, fcol(0, i) + a], [-1.0, sign], 0.0)
+    n_nonneg = len(A.b) - n_zero
+    for j in range(cases):  # second-order cones: (μ n·f, P f, τ) per case and contact
         for i in range(k):
-            c = L.f(j, i)
-            A[r, c : c + 3] = -geo["mu_nrm"][i]
-            A[r + 1 : r + 4, c : c + 3] = -geo["proj"][i]
-            A[r + 4, L.tau(j, i)] = -1.0
-            r += 5
+            cols = [fcol(j, i) + a for a in range(3)]
+            A.row(cols, -inp["mu"] * inp["nrm"][i], 0.0)
+            for a in range(3):
+                A.row(cols, -inp["proj"][i][a], 0.0)
+            A.row([tcol(j, i)], [-1.0], 0.0)
     q = np.zeros(n)
-    q[L.lam] = -1.0
-    q[L.t(0) :] = 1e-3
+    q[0] = -1.0
+    q[tbase:] = 1e-3
     cones = [clarabel.ZeroConeT(n_zero), clarabel.NonnegativeConeT(n_nonneg)] + [
-        clarabel.SecondOrderConeT(5) for _ in range(CASES * k)
+        clarabel.SecondOrderConeT(5) for _ in range(cases * k)
     ]
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    sol = clarabel.DefaultSolver(_Csc.of(np.zeros((n, n))), q, _Csc.of(A), b, cones, settings).solve()
+    empty = _Csc((n, n), np.zeros(n + 1, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    a_csc = _Csc.triplets((len(A.b), n), A.r, A.c, A.v)
+    sol = clarabel.DefaultSolver(empty, q, a_csc, np.array(A.b), cones, settings).solve()
     status = _STATUS.get(str(sol.status), str(sol.status).lower())
     if status not in ("optimal", "optimal_inaccurate"):
         return status, None
     x = np.asarray(sol.x)
-    f0 = np.column_stack([x[L.f(0, i) : L.f(0, i) + 3] for i in range(k)])
-    tau0 = np.array([x[L.tau(0, i)] for i in range(k)])
-    return status, (float(x[L.lam]), f0, tau0)
+    f0 = np.column_stack([x[fcol(0, i) : fcol(0, i) + 3] for i in range(k)]) if k else np.zeros((3, 0))
+    tau0 = np.array([x[tcol(0, i)] for i in range(k)])
+    z = np.asarray(sol.z)[:n_zero].reshape(cases, 6)  # the balance rows' multipliers, per case
+    binding = int(np.argmax(np.linalg.norm(z[1:], axis=1))) + 1 if cases > 1 else 0
+    return status, (float(x[0]), f0, tau0, binding)
 
 
 _STATUS = {
@@ -182,75 +235,66 @@ _STATUS = {
 """Clarabel's statuses in cvxpy's words (what :attr:`ForceCheck.status` has always said)."""
 
 
-PULL_OUT = (0.0, 1.0, 0.0)
-"""Distal extraction along the tip direction, finger frame."""
-
-
 def check_contact_forces(
     contacts: list[Contact],
     com: np.ndarray,
     weight_n: np.ndarray,
     friction: float,
     patch_radius_m: float,
-    directions: tuple[tuple[float, float, float], ...] = (*DIRECTIONS, PULL_OUT),
+    wrenches: np.ndarray,
+    labels: tuple[str, ...] = (),
 ) -> ForceCheck:
-    """Largest extra load the contacts hold in every one of ``directions`` (SOCP, Clarabel).
+    """Largest extra load the contacts hold in every disturbance case (SOCP, Clarabel).
 
-    ``contacts``: the two finger contacts then the ring samples (finger frame);
-    ``com``: the centre of mass [m]; ``weight_n``: the weight [N], both in the finger frame;
-    ``directions``: seven unit disturbance directions (default ±u, ±n, ±v and the pull-out;
-    seven times :data:`PULL_OUT` gives the pull-out force)."""
+    ``contacts``: the two finger contacts then the ring samples (finger frame), each with its
+    caps (:class:`vine_plan.models.contact.Contact`); ``com``: the centre of mass [m];
+    ``weight_n``: the weight [N], both in the finger frame; ``wrenches``: unit disturbance
+    wrenches about the centre of mass, shape (m, 6) (:func:`disturbance_wrenches`, or
+    :data:`PULL_OUT` alone for the pull-out force), with ``labels`` naming them."""
     t0 = time.perf_counter()
     if len(contacts) != N_CONTACTS:
         raise ValueError(f"{len(contacts)} contacts: expected the two fingers and {RING_SAMPLES} ring samples")
+    wrenches = np.atleast_2d(np.asarray(wrenches, float))
+    if wrenches.ndim != 2 or wrenches.shape[1] != 6 or not len(wrenches):
+        raise ValueError(f"wrenches of shape {wrenches.shape}: expected (m, 6), m >= 1")
     e = torsion_lever(patch_radius_m)
     com = np.asarray(com, float)
-    if len(directions) != len(DIRECTIONS) + 1:
-        raise ValueError(f"{len(directions)} directions: expected {len(DIRECTIONS) + 1}")
-    dirs = np.zeros((3, 1 + len(directions)))
-    dirs[:, 1:] = np.array(directions, float).T
     weight_n = np.asarray(weight_n, float)
-    touching = [c.gap_m <= TOUCH_M for c in contacts]
-    geo: dict = {k: [] for k in ("proj", "nrm", "mu_nrm", "arm", "tors", "row")}
-    for c in contacts:
-        n = np.asarray(c.normal, float) / np.linalg.norm(c.normal)
-        geo["proj"].append(np.eye(3) - np.outer(n, n))
-        geo["nrm"].append(n)
-        geo["mu_nrm"].append(friction * n)
-        geo["arm"].append(_cross(np.asarray(c.point, float) - com))
-        geo["tors"].append(e * n)
-    for i in range(2):
-        c = contacts[i]
+    on = [i for i, c in enumerate(contacts) if c.gap_m <= TOUCH_M]
+    cases = 1 + len(wrenches)
+    disturbed = np.arange(cases) > 0
+    inp: dict = {"mu": friction, "weight": weight_n, "wrench": np.column_stack([np.zeros(6), wrenches.T])}
+    nrm = [np.asarray(contacts[i].normal, float) / np.linalg.norm(contacts[i].normal) for i in on]
+    inp["nrm"] = np.array(nrm).reshape(len(on), 3)
+    inp["proj"] = np.array([np.eye(3) - np.outer(v, v) for v in nrm]).reshape(len(on), 3, 3)
+    inp["arm"] = np.array([_cross(np.asarray(contacts[i].point, float) - com) for i in on]).reshape(len(on), 3, 3)
+    inp["tors"] = e * inp["nrm"]
+    inp["caps"] = np.array([[min(contacts[i].normal_capacity(dj), 1e3) for dj in disturbed] for i in on]).reshape(
+        len(on), cases
+    )
+    fingers = [f for f, i in enumerate(on) if contacts[i].base is not None]
+    inp["fingers"] = fingers
+    rows, m_lo, m_hi = [], [], []
+    for f in fingers:
+        c = contacts[on[f]]
         r = np.asarray(c.point, float) - np.asarray(c.base, float)
-        geo["row"].append(c.sign * np.array([-r[1], r[0], 0.0]))
-    geo["m_lo"] = np.array([contacts[i].m_active for i in range(2)])
-
-    def solve(shares):
-        caps = np.zeros((N_CONTACTS, dirs.shape[1]))
-        for i, c in enumerate(contacts):
-            if touching[i]:
-                caps[i] = [min(c.normal_capacity(sh), 1e3) for sh in shares]
-        m_hi = np.array([[contacts[i].moment_range(sh)[1] for sh in shares] for i in range(2)])
-        return _solve_socp(geo, caps, m_hi, weight_n, dirs)
-
-    # The pivots resist the in-plane part of a load case's total load (weight plus disturbance),
-    # which depends on the margin itself: two fixed-point passes from a disturbance the size of the
-    # weight, each case at least at the weight's share (so that whether the object is held at all
-    # is decided by the weight alone, as in the NLP).
-    w_share = passive_share(weight_n)
-    guess = float(np.linalg.norm(weight_n)) or 1.0
-    out = None
-    for _ in range(2):
-        shares = [w_share] + [
-            max(w_share, passive_share(weight_n + guess * dirs[:, j])) for j in range(1, dirs.shape[1])
-        ]
-        status, out = solve(shares)
-        if out is None or out[0] <= 0:
-            break
-        guess = out[0]
-    forces = ()
+        rows.append(c.sign * np.array([-r[1], r[0], 0.0]))
+        m_lo.append(c.m_active)
+        m_hi.append([c.moment_range(dj)[1] for dj in disturbed])
+    inp["row"] = np.array(rows).reshape(len(fingers), 3)
+    inp["m_lo"] = np.array(m_lo)
+    inp["m_hi"] = np.array(m_hi).reshape(len(fingers), cases)
+    status, out = _solve_socp(inp)
+    forces: tuple = ()
+    limiting = ""
+    margin = 0.0
     if out is not None:
-        _, f0, tau0 = out
-        forces = tuple((f0[:, i].copy(), float(tau0[i]) * e) for i in range(N_CONTACTS))
-    margin = max(out[0], 0.0) if out is not None else 0.0
-    return ForceCheck(out is not None, margin, status, (time.perf_counter() - t0) * 1e3, forces)
+        lam, f0, tau0, binding = out
+        margin = max(lam, 0.0)
+        full = [(np.zeros(3), 0.0)] * N_CONTACTS
+        for col, i in enumerate(on):
+            full[i] = (f0[:, col].copy(), float(tau0[col]) * e)
+        forces = tuple(full)
+        if binding and labels and margin < LAMBDA_MAX_N - 1e-6:
+            limiting = labels[binding - 1]
+    return ForceCheck(out is not None, margin, status, (time.perf_counter() - t0) * 1e3, forces, limiting)

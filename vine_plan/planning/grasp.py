@@ -20,10 +20,13 @@ from vine_plan.models.body import check_pressure
 from vine_plan.models.contact import (
     TOUCH_M,
     Config,
+    credited_pivot,
     finger_axis,
     finger_contacts,
     penetrations,
+    pivot_stiffness,
     tip_heading,
+    tip_travel,
     torus_contacts,
 )
 from vine_plan.models.grasp import beyond_widest_margin, collision_margin, enclosure_margin, extraction_margin
@@ -35,7 +38,7 @@ from vine_plan.models.shapes import sdf
 from vine_plan.models.torus import cross_section_to_base
 from vine_plan.plan import Plan
 from vine_plan.planning.builder import PlanBuilder
-from vine_plan.planning.forces import PULL_OUT, ForceCheck, check_contact_forces
+from vine_plan.planning.forces import PULL_OUT, ForceCheck, check_contact_forces, disturbance_wrenches
 from vine_plan.planning.grasp_constraints import MODES
 from vine_plan.planning.grasp_nlp import GraspSolution, grasp_nlp
 from vine_plan.planning.grasp_params import LIFT_M, GraspParams, finger_geom
@@ -117,11 +120,13 @@ class GraspResult:
                     "finger_pressure_kpa": round(c.finger_pressure_pa / KPA, 3),
                     "body_pressure_kpa": round(c.body_pressure_pa / KPA, 3),
                     "bending_deg": round(c.bending_rad / DEG, 3),
+                    "pivot_deg": [round(p / DEG, 4) for p in c.pivot_rad],
                     "tip_mm": np.round(c.tip_m / MM, 3).tolist(),
                     "zeta_mm": round(c.zeta_m / MM, 3),
                     "seating_mm": round(c.seating_m / MM, 3),
                     "robustness": round(c.robustness, 4),
                     "margin_n": round(self.force.margin_n, 4),
+                    "margin_limited_by": self.force.limiting,
                     "holds_weight": self.force.holds_weight,
                     "binding": list(c.binding),
                 }
@@ -162,16 +167,33 @@ def _candidate_dict(c: Candidate) -> dict:
 def config_of(sol: GraspSolution) -> Config:
     """The contact model's configuration of a solution."""
     return Config(
-        sol.toroid_rad, sol.bending_rad, sol.finger_pressure_pa, sol.body_pressure_pa, sol.seating_m, sol.fraction
+        sol.toroid_rad,
+        sol.bending_rad,
+        sol.finger_pressure_pa,
+        sol.body_pressure_pa,
+        sol.seating_m,
+        sol.fraction,
+        tuple(sol.pivot_rad),
     )
 
 
 def contact_set(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution) -> tuple[GraspParams, list]:
-    """The object's parameters and the contacts of a solution (fingers, then the torus ring)."""
+    """The object's parameters and the contacts of a solution (fingers at their pivots, then the
+    torus ring), capped by the object's largest tolerated contact force."""
     design, fg = finger_geom(robot, sol.finger_set)
     prm = GraspParams(robot, sol.finger_set, obj, TipState(sol.tip_m, sol.zeta_m), sol.roll_rad)
     cfg = config_of(sol)
-    return prm, finger_contacts(robot, design, fg, prm.shape, cfg) + torus_contacts(robot, prm.shape, cfg)
+    limit = prm.fmax_n
+    return prm, finger_contacts(robot, design, fg, prm.shape, cfg, limit) + torus_contacts(robot, prm.shape, cfg, limit)
+
+
+def force_check(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution) -> ForceCheck:
+    """The contact-force SOCP of a solution: its weight, and the margin over every disturbance
+    wrench of :func:`~vine_plan.planning.forces.disturbance_wrenches`."""
+    prm, contacts = contact_set(robot, obj, sol)
+    com = np.array([0.0, sol.seating_m, 0.0]) + prm.com_m
+    wrenches, labels = disturbance_wrenches(prm.shape, sol.seating_m, com)
+    return check_contact_forces(contacts, com, prm.weight_n, obj.friction, robot.contact_patch_m, wrenches, labels)
 
 
 def pull_out_force(
@@ -184,7 +206,7 @@ def pull_out_force(
     at = replace(sol, finger_pressure_pa=finger_pressure_pa, body_pressure_pa=body_pressure_pa)
     prm, contacts = contact_set(robot, obj, at)
     com = np.array([0.0, sol.seating_m, 0.0]) + prm.com_m
-    f = check_contact_forces(contacts, com, np.zeros(3), obj.friction, robot.contact_patch_m, (PULL_OUT,) * 7)
+    f = check_contact_forces(contacts, com, np.zeros(3), obj.friction, robot.contact_patch_m, [PULL_OUT])
     return f.margin_n
 
 
@@ -211,21 +233,24 @@ def recheck_grasp(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution) -> list
     centre = cross_section_to_base(robot, state, tool.azimuth_rad, np.array([0.0, sol.seating_m]))
     if np.linalg.norm(centre - np.asarray(obj.position_m)) > 1e-5:
         out.append("the object centre is not on the gripper axis")
-    axis = finger_axis(fg, sol.toroid_rad, sol.bending_rad)
-    tip = axis[-1]
-    if collision_margin(tip_heading(fg, sol.toroid_rad, sol.bending_rad)) < -1e-6:
-        out.append("fingertips past the collision angle")
-    if sol.mode == "enclosure":
-        if enclosure_margin(sol.toroid_rad, sol.bending_rad, fg.offset_rad) < -1e-6:
-            out.append("enclosure condition violated")
-        if beyond_widest_margin(fg, tip[1], sol.seating_m, prm.widest.top_m) < -1e-5:
-            out.append("fingertips short of the object's widest section")
-        if extraction_margin(fg, tip[0], prm.widest.half_width_m) < -1e-5:
-            out.append("fingertip gap wider than the object")
-    else:
-        gap = float(sdf(prm.shape, tip[0], tip[1], 0.0, sol.seating_m)) - fg.thickness_m / 2
-        if abs(gap) > TOUCH_M:
-            out.append(f"fingertips do not touch the object (gap {gap / MM:.2f} mm)")
+    credit = credited_pivot(robot, design)
+    for side, sx, phi in (("right", 1.0, sol.pivot_rad[0]), ("left", -1.0, sol.pivot_rad[1])):
+        if not -1e-7 <= phi <= credit + 1e-7:
+            out.append(f"{side} finger pivot {phi / DEG:.2f} deg outside 0-{credit / DEG:.2f} deg (credited)")
+        tip = finger_axis(fg, sol.toroid_rad, sol.bending_rad, pivot_rad=phi)[-1]
+        if collision_margin(tip_heading(fg, sol.toroid_rad, sol.bending_rad, phi)) < -1e-6:
+            out.append(f"{side} fingertip past the collision angle")
+        if sol.mode == "enclosure":
+            if enclosure_margin(sol.toroid_rad, sol.bending_rad, fg.offset_rad - phi) < -1e-6:
+                out.append(f"enclosure condition violated ({side} finger)")
+            if beyond_widest_margin(fg, tip[1], sol.seating_m, prm.widest.top_m) < -1e-5:
+                out.append(f"{side} fingertip short of the object's widest section")
+            if extraction_margin(fg, tip[0], prm.widest.half_width_m) < -1e-5:
+                out.append(f"{side} fingertip wider than the object")
+        elif side == "right":  # the modelled contact; the left finger's is gated by its gap
+            gap = float(sdf(prm.shape, sx * tip[0], tip[1], 0.0, sol.seating_m)) - fg.thickness_m / 2
+            if abs(gap) > TOUCH_M:
+                out.append(f"fingertips do not touch the object (gap {gap / MM:.2f} mm)")
     return out
 
 
@@ -239,9 +264,7 @@ def _evaluate(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, start: TipS
         cand.reason = "re-check failed: " + "; ".join(problems)
         return cand
     ta = time.perf_counter()
-    prm, contacts = contact_set(robot, obj, sol)
-    com = np.array([0.0, sol.seating_m, 0.0]) + prm.com_m
-    cand.force = check_contact_forces(contacts, com, prm.weight_n, obj.friction, robot.contact_patch_m)
+    cand.force = force_check(robot, obj, sol)
     tb = time.perf_counter()
     t["forces"] = t.get("forces", 0.0) + (tb - ta) * 1e3
     if not cand.force.holds_weight:
@@ -359,7 +382,7 @@ def grasp_geometry(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, force:
     """What the grasp looks like, base frame, mm: the fingers' axes with their thickness, the
     object, the torus and the contacts with the forces that hold the weight, so anyone can
     check non-penetration and equilibrium with their own code."""
-    _, fg = finger_geom(robot, sol.finger_set)
+    design, fg = finger_geom(robot, sol.finger_set)
     prm, contacts = contact_set(robot, obj, sol)
     u, n, v = prm.frame
     g = np.asarray(sol.tip_m, float) - robot.torus_radius_m * n
@@ -368,15 +391,30 @@ def grasp_geometry(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, force:
         p = np.asarray(p, float)
         return g + p[..., :1] * u + p[..., 1:2] * n + p[..., 2:3] * v
 
-    axis = finger_axis(fg, sol.toroid_rad, sol.bending_rad)
+    k_rot = float(pivot_stiffness(robot, design, sol.body_pressure_pa, sol.finger_pressure_pa))
+    credit = credited_pivot(robot, design)
     fingers = []
-    for side, sx in (("R", 1.0), ("L", -1.0)):
+    for i, (side, sx) in enumerate((("R", 1.0), ("L", -1.0))):
+        phi = float(sol.pivot_rad[i])
+        axis = finger_axis(fg, sol.toroid_rad, sol.bending_rad, pivot_rad=phi)  # the deflected finger
         pts = np.column_stack([sx * axis[:, 0], axis[:, 1], np.zeros(len(axis))])
+        c, (f, _) = contacts[i], force.forces[i]
+        arm = np.asarray(c.point) - np.asarray(c.base)
         fingers.append(
             {
                 "name": f"{sol.finger_set} {side}",
                 "points_mm": np.round(base(pts) / MM, 4).tolist(),
                 "thickness_mm": round(fg.thickness_m / MM, 4),
+                "length_mm": round(design.length_m / MM, 4),
+                "pivot_deg": round(phi / DEG, 6),
+                "pivot_stiffness_nm_per_rad": round(k_rot, 6),
+                "passive_moment_nm": round(k_rot * phi, 8),
+                "active_moment_nm": round(c.m_active, 8),
+                "blocking_moment_nm": round(c.m_block, 8),
+                "tip_travel_mm": round(float(tip_travel(design, phi)) / MM, 4),
+                "credited_tip_travel_mm": round(float(tip_travel(design, credit)) / MM, 4),
+                # the reported force's moment about the base, closing sense (finger-plane normal)
+                "moment_nm": round(float(sx * (arm[0] * f[1] - arm[1] * f[0])), 8),
             }
         )
     geo_obj = {

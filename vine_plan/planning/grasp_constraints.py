@@ -9,8 +9,9 @@ Decision variables: tip position P_E (3), membrane offset ζ of the reference ma
 the finger set's toroid angle), finger pressure, body pressure, seating y_c (the object
 centre's height above the distal-plane centre, along the tip direction), the fingers'
 bending θ (below the free bending of the pressure when the object blocks them), where on
-the pleats the fingers touch, a robustness level t ∈ [0, 1], and the contact forces
-that hold the object: at both fingers and, in an enclosure, at the torus ring.
+the pleats the fingers touch, a robustness level t ∈ [0, 1], each finger's outward pivot φ
+about its base (0 up to the credited pivot; the finger's whole shape turns by it), and the
+contact forces that hold the object: at both fingers and, in an enclosure, at the torus ring.
 
 Every body and force law is the one of :mod:`vine_plan.models.contact` and
 :mod:`vine_plan.models.grasp`, on the object's true solid (:mod:`vine_plan.models.shapes`),
@@ -18,9 +19,11 @@ so the contact-force SOCP and the re-check judge the same grasp: fingers as tube
 thickness outside the object, each other and the torus; the object outside the torus ring;
 each finger touching the object (tangent along its pleats in an enclosure, at its tip in a
 fingertip grasp); friction cones with soft-patch torsion; the moment of each finger's force
-about its base between the active squeeze and the squeeze plus the passive pivot; torus
-forces only where the object touches the ring; and the object in equilibrium under (1 + t)
-times its weight, with the weight's direction in the finger frame from the mounting.
+about its base equal to the active squeeze plus the pivot's stiffness times its deflection,
+k_rot φ (no passive moment without the pivot that pays for it); every contact force within
+the object's limit; torus forces only where the object touches the ring; and the object in
+equilibrium under (1 + t) times its weight, with the weight's direction in the finger frame
+from the mounting.
 
 An enclosure also needs the paper's enclosure geometry (fingertips beyond the object's
 widest section, their gap narrower than it, the enclosure condition); a fingertip grasp
@@ -42,12 +45,13 @@ from vine_plan.models.contact import (
     RING_SAMPLES,
     active_moment,
     blocking_moment,
+    credited_pivot,
     finger_base,
     finger_normal_capacity,
     finger_point,
     friction_margin,
     gate,
-    passive_moment,
+    pivot_stiffness,
     ring_points,
     tip_heading,
     torsion_lever,
@@ -81,9 +85,9 @@ MIN_GRASP_PRESSURE_PA = 10e3
 Stowable pleated fingers); assumption: 10 kPa inflates them to full diameter."""
 GEOM_VARS = ("px", "py", "pz", "zeta", "p_finger_kpa", "p_body_kpa", "seat", "bend", "fraction", "t")
 """The configuration variables (pressures in kPa, for scaling), in vector order."""
-FINGER_FORCE = ("N", "T", "S", "tau", "passive")
+FINGER_FORCE = ("N", "T", "S", "tau", "pivot")
 """Per finger: normal and two friction forces [N], torsion over the patch's lever τ/e [N], and
-the used fraction of the passive pivot."""
+the outward pivot φ of the finger about its base [rad] (its geometry turns by it)."""
 TORUS_FORCE = ("load", "b1", "b2")
 """Per torus ring sample: the used fraction of its capacity and two friction fractions."""
 FINGERS = (("R", "right", 1.0), ("L", "left", -1.0))
@@ -144,17 +148,22 @@ def _contact_constraints(g: _Constraints, robot: RobotSpec, finger_set: str, mod
 
     theta = tool_toroid_angle(robot, tool, zeta)
     g.add("fingers bent no further than their free shape", design.bending(pf) - bend)
+    pivot = {tag: v[f"finger {tag} pivot"] for tag, _, _ in FINGERS}
     bx, by, _ = finger_base(fg, theta)
-    pts = [(bx, by)] + [finger_point(fg, theta, bend, k / SAMPLES)[:2] for k in range(1, SAMPLES + 1)]
-    for k, (qx, qy) in enumerate(pts):
-        g.add(f"fingers do not cross (point {k})", (qx - h2) * 100)
+    for tag, side, sx in FINGERS:  # each finger at its own pivot about the shared base geometry
+        phi = pivot[tag]
+        pts = [(bx, by)] + [finger_point(fg, theta, bend, k / SAMPLES, phi)[:2] for k in range(1, SAMPLES + 1)]
         # small allowances (well inside the contact tolerance) keep these from duplicating the
         # contact equality at a sample, or the right finger's constraint for a symmetric object
-        for side, sx, allow in (("right", 1.0, 0.1e-3), ("left", -1.0, 0.25e-3)):
+        allow = 0.1e-3 if side == "right" else 0.25e-3
+        for k, (qx, qy) in enumerate(pts):
+            if k > 0 or side == "right":  # the base point is the same for both
+                g.add(f"{side} finger does not cross the midline (point {k})", (qx - h2) * 100)
             d, _ = sdf_fn(ca.vertcat(sx * qx, qy, 0.0), yc, shape)
             g.add(f"{side} finger clear of the object (point {k})", (d - h2 + allow) * 100)
-        if k > 0:
-            g.add(f"finger clear of the torus (point {k})", (torus_gap(rt, qx, qy) - h2) * 100)
+            if k > 0:
+                g.add(f"{side} finger clear of the torus (point {k})", (torus_gap(rt, qx, qy) - h2) * 100)
+        g.add(f"collision angle ({side} finger)", collision_margin(tip_heading(fg, theta, bend, phi)))
     ring = ring_points(rt)
     ring_gap, ring_grad = [], []
     for j, core in enumerate(ring):
@@ -163,17 +172,18 @@ def _contact_constraints(g: _Constraints, robot: RobotSpec, finger_set: str, mod
         ring_grad.append(grad)
         if mode == "fingertip":  # an enclosure is seated on the ring (its height is fixed per object)
             g.add(f"object clear of the torus (ring {j * 360 // RING_SAMPLES} deg)", (d - rt - OFF_TORUS_M) * 100)
-    tipx, tipy, _ = finger_point(fg, theta, bend, 1.0)
-    g.add("collision angle", collision_margin(tip_heading(fg, theta, bend)))
 
-    # The finger contacts (right finger, and its mirror image).
-    cx, cy, ch = finger_point(fg, theta, bend, frac)
+    # The finger contacts, each finger at its own pivot: closing moment = squeeze + k_rot φ.
     m_a = active_moment(design, pf, bend)
-    m_p = passive_moment(robot, design, pb, pf) * q["passive_share"]
+    k_rot = pivot_stiffness(robot, design, pb, pf)
     m_b = blocking_moment(design, pf)
     e = torsion_lever(robot.contact_patch_m)
     contacts = []  # (point, force vector, torsion moment)
+    tips = {}
     for tag, side, sx in FINGERS:
+        phi = pivot[tag]
+        tips[tag] = finger_point(fg, theta, bend, 1.0, phi)
+        cx, cy, ch = finger_point(fg, theta, bend, frac, phi)
         qf = ca.vertcat(sx * cx, cy, 0.0)
         d, grad = sdf_fn(qf, yc, shape)
         if side == "right":
@@ -185,15 +195,15 @@ def _contact_constraints(g: _Constraints, robot: RobotSpec, finger_set: str, mod
         point = qf + d * n_in
         t1 = ca.vertcat(-n_in[1], n_in[0], 0.0) / ca.sqrt(n_in[0] ** 2 + n_in[1] ** 2 + 1e-12)
         t2 = ca.cross(n_in, t1)
-        fn, ft, fs, tau, alpha = (v[f"finger {tag} {k}"] for k in FINGER_FORCE)
+        fn, ft, fs, tau = (v[f"finger {tag} {k}"] for k in FINGER_FORCE[:4])
         force = fn * n_in + ft * t1 + fs * t2
         arm = point - ca.vertcat(sx * bx, by, 0.0)
         moment = sx * (arm[0] * force[1] - arm[1] * force[0])
+        m_p = k_rot * phi
         cap = finger_normal_capacity(m_b, m_p, ca.norm_2(arm) + 1e-4)
         if side == "left":
             cap = cap * gate(d - h2, 0.05)
-        # the closing moment is the active squeeze plus a used fraction alpha of the passive pivot
-        g.add(f"{side} finger moment (active squeeze + passive pivot)", moment - m_a - alpha * m_p, 0.0, 0.0)
+        g.add(f"{side} finger moment (active squeeze + pivot stiffness x pivot)", (moment - m_a - m_p) * 10, 0.0, 0.0)
         g.add(f"{side} finger normal force within capacity", cap - fn)
         g.add(f"fragile object: {side} finger force", q["fmax"] - fn)
         g.add(f"{side} finger friction cone", friction_margin(mu, fn, ft, fs, tau, eps=1e-6))
@@ -210,6 +220,7 @@ def _contact_constraints(g: _Constraints, robot: RobotSpec, finger_set: str, mod
             # friction inside the square inscribed in the cone: bounds only, no degenerate kinks
             used, b1, b2 = (v[f"torus {j} {k}"] for k in TORUS_FORCE)
             fn = cap_t * q["ring_gate"][j] * used
+            g.add(f"fragile object: torus force (ring {j * 360 // RING_SAMPLES} deg)", q["fmax"] - fn)
             f1, f2 = fn * mu / math.sqrt(2) * b1, fn * mu / math.sqrt(2) * b2
             contacts.append((point, fn * n_in + f1 * t1 + f2 * t2, ca.DM.zeros(3)))
     com_pt = ca.vertcat(0.0, yc, 0.0) + q["com"]
@@ -223,9 +234,13 @@ def _contact_constraints(g: _Constraints, robot: RobotSpec, finger_set: str, mod
     if mode == "enclosure":
         half_w, top_w = q["widest_half"], q["widest_top"]
         scale = 0.2 * half_w + 0.01
-        g.add("enclosure condition", enclosure_margin(theta, bend, fg.offset_rad) / math.radians(20) - t)
-        g.add("fingertips beyond the widest section", beyond_widest_margin(fg, tipy, yc, top_w) / scale - t)
-        g.add("no extraction between the fingertips", extraction_margin(fg, tipx, half_w) / scale - t)
+        for tag, side, _ in FINGERS:
+            tipx, tipy, _ = tips[tag]
+            # a finger pivoted outward by φ wraps as if its anchor offset were θ_offset − φ
+            offset = fg.offset_rad - pivot[tag]
+            g.add(f"enclosure condition ({side} finger)", enclosure_margin(theta, bend, offset) / math.radians(20) - t)
+            g.add(f"{side} fingertip beyond the widest section", beyond_widest_margin(fg, tipy, yc, top_w) / scale - t)
+            g.add(f"no extraction past the {side} fingertip", extraction_margin(fg, tipx, half_w) / scale - t)
 
 
 def _body_constraints(g: _Constraints, robot: RobotSpec, v: dict, q: dict, d: dict) -> None:
@@ -262,7 +277,10 @@ def _body_constraints(g: _Constraints, robot: RobotSpec, v: dict, q: dict, d: di
 
 
 def _objective(robot: RobotSpec, finger_set: str, v: dict, q: dict, d: dict):
-    """Robustness first, then low pressures, short motion and small forces."""
+    """Robustness first, then low finger pressure (fragile objects, energy), short motion and
+    small forces. Body pressure raises the pivots' stiffness and the torus's capacity (paper
+    Fig. 5F-G: pull-out force rises with body pressure at every tested pressure), so it is
+    never penalised: a slight reward takes the highest the body allows (traction, range)."""
     import casadi as ca
 
     pf_max = robot.pressure[robot.tool(finger_set).pressure_channel].max_pa
@@ -274,7 +292,7 @@ def _objective(robot: RobotSpec, finger_set: str, v: dict, q: dict, d: dict):
     return (
         -10.0 * v["t"]
         + 0.5 * (d["pf"] / pf_max) ** 2
-        + 0.5 * (d["pb"] / pb_max) ** 2
+        - 0.05 * d["pb"] / pb_max
         + 0.5 * motion / 0.1**2
         + 1e-3 * ca.sumsqr(forces) / d["load"] ** 2
     )
@@ -311,7 +329,13 @@ def _variable_bounds(robot: RobotSpec, finger_set: str, mode: str) -> tuple[np.n
         "fraction": 1.0,
         "t": 1.0,
     }
-    force_range = {"N": (0.0, 100.0), "passive": (0.0, 1.0), "load": (0.0, 1.0), "b1": (-1.0, 1.0), "b2": (-1.0, 1.0)}
+    force_range = {
+        "N": (0.0, 100.0),
+        "pivot": (0.0, credited_pivot(robot, design)),
+        "load": (0.0, 1.0),
+        "b1": (-1.0, 1.0),
+        "b2": (-1.0, 1.0),
+    }
     layout = variables(mode)
     for name in (n for n in layout.names if n not in lo):
         lo[name], hi[name] = force_range.get(name.rsplit(" ", 1)[1], (-100.0, 100.0))

@@ -71,6 +71,8 @@ class GraspSolution:
     """Bending of the fingers on the object [rad] (at most the free bending)."""
     fraction: float = 1.0
     """Where on the pleats the fingers touch the object (1 = fingertip)."""
+    pivot_rad: tuple[float, float] = (0.0, 0.0)
+    """Outward pivot φ of the right and the left finger about their bases [rad]."""
     roll_rad: float = 0.0
     """Roll of the base about its axis for this grasp [rad] (0 = as mounted)."""
     binding: tuple[str, ...] = ()
@@ -152,6 +154,7 @@ IPOPT_OPTIONS = {
     "ipopt.max_iter": 300,
     "ipopt.mu_strategy": "adaptive",
     "ipopt.acceptable_tol": 1e-6,
+    "ipopt.constr_viol_tol": 1e-6,
     "ipopt.mumps_permuting_scaling": 0,
     "ipopt.mumps_scaling": 0,
 }
@@ -336,9 +339,13 @@ def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, reason: str | None = None) 
         if st.get("success", False):
             break
     elapsed = time.perf_counter() - t0
-    x = np.clip(np.asarray(sol["x"]).ravel(), lbx, ubx)  # IPOPT may relax bounds by ~1e-8
+    # IPOPT relaxes bounds by ~1e-8: the constraints are judged where it stopped (clipping first
+    # would break equalities through large coefficients, a torus sample's 30 N capacity times its
+    # used fraction), the answer is reported within the bounds (the re-check and the SOCP judge it)
+    x_raw = np.asarray(sol["x"]).ravel()
+    x = np.clip(x_raw, lbx, ubx)
     v = nlp.variables.unpack(x)
-    g = np.asarray(nlp.g_fn(x, prm.vector)).ravel()
+    g = np.asarray(nlp.g_fn(x_raw, prm.vector)).ravel()
     stats = {
         "iterations": int(st.get("iter_count", -1)),
         "return_status": st.get("return_status", ""),
@@ -385,6 +392,7 @@ def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, reason: str | None = None) 
         seating_m=v["seat"],
         bending_rad=v["bend"],
         fraction=v["fraction"],
+        pivot_rad=(v["finger R pivot"], v["finger L pivot"]),
         binding=active,
         stats=stats,
         **common,

@@ -15,7 +15,7 @@ from functools import lru_cache
 import numpy as np
 
 from vine_plan.models.body import G as GRAVITY
-from vine_plan.models.contact import RING_SAMPLES, FingerGeom, gate, passive_share, ring_points
+from vine_plan.models.contact import RING_SAMPLES, FingerGeom, gate, ring_points
 from vine_plan.models.fingers import FingerDesign, finger_of
 from vine_plan.models.kinematics import TipState, rotate_planar_xyz
 from vine_plan.models.objects import ObjectSpec
@@ -39,7 +39,6 @@ PARAMS = VectorLayout(
         ("mass", 1),  # [kg]
         ("widest_half", 1),  # half-width of the widest section across the fingers [m]
         ("widest_top", 1),  # its height above the object centre [m]
-        ("passive_share", 1),  # share of the weight in the finger plane
         ("ring_gate", RING_SAMPLES),  # 1 where the seated object touches each torus ring sample
         ("up", 3),  # against gravity, base frame
         ("start_tip", 3),  # tip position before the grasp [m]
@@ -93,8 +92,6 @@ class GraspParams:
         """Whether the section in the finger plane is a circle (the maps' object)."""
         self.weight_n = frame @ (self.gravity * GRAVITY * obj.mass_kg)
         """The weight in the finger frame [N], shape (3,)."""
-        self.passive_share = passive_share(self.weight_n)
-        """Share of the weight in the finger plane, the part the passive pivots resist [-]."""
         self.com_m = frame @ np.asarray(obj.com_offset_m, float)
         """Centre-of-mass offset in the finger frame [m], shape (3,)."""
         self.fmax_n = obj.max_contact_force_n if obj.max_contact_force_n is not None else 1e3
@@ -121,7 +118,6 @@ class GraspParams:
             mass=obj.mass_kg,
             widest_half=self.widest.half_width_m,
             widest_top=self.widest.top_m,
-            passive_share=self.passive_share,
             ring_gate=[float(gate(gp)) for gp in self.ring_gaps(rt, self.seat_m)],
             up=-self.gravity,
             start_tip=start.tip_m,

@@ -19,10 +19,11 @@ from vine_plan.models.body import collapse_margin, max_unsupported_span
 from vine_plan.models.contact import (
     FingerGeom,
     blocking_moment,
+    credited_pivot,
     finger_base,
     finger_normal_capacity,
     finger_point,
-    passive_moment,
+    pivot_stiffness,
 )
 from vine_plan.models.grasp import (
     beyond_widest_margin,
@@ -208,7 +209,8 @@ def precheck(nlp: GraspProblem, prm: GraspParams) -> str:
     ry = min(max(0.0, lo_ry), hi_ry) if ww != 0 else lo_ry
     cands = [lo_ry, hi_ry, ry]
     need = min(abs(v * ww - rw * wy) for v in cands)
-    pm = float(passive_moment(robot, design, pb_max, design.max_pressure_pa))
+    # the most the pivot can add: its stiffness at the highest pressures times the credited pivot
+    pm = float(pivot_stiffness(robot, design, pb_max, design.max_pressure_pa)) * credited_pivot(robot, design)
     reach = float(np.hypot(*(np.array(finger_point(fg, 0.0, max_bend, 1.0)[:2]) - finger_base(fg, 0.0)[:2])))
     n_max = finger_normal_capacity(float(blocking_moment(design, design.max_pressure_pa)), pm, max(reach, 1e-3))
     n_max = min(n_max, prm.fmax_n)

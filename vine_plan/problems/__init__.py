@@ -38,6 +38,8 @@ class Outcome:
     source: str = ""
     """The file's ``source`` (paper section)."""
     solve_time_ms: float = 0.0
+    known_disagreement: dict | None = None
+    """Expected keys the model is known not to meet and why (``keys``, ``reason``)."""
 
     @property
     def feasible(self) -> bool:
@@ -74,7 +76,14 @@ def _grasp(data: dict, path: Path, robot_file: str | None) -> Outcome:
     _check_expected_sets(obj.expected, robot, str(path))
     res = plan_grasp(robot, obj, all_candidates=True)  # the suite decides every candidate
     got = grasp_measured(res)
-    out = Outcome("grasp", "solved" if res.feasible else "infeasible", got, obj.expected, source=obj.source)
+    out = Outcome(
+        "grasp",
+        "solved" if res.feasible else "infeasible",
+        got,
+        obj.expected,
+        source=obj.source,
+        known_disagreement=obj.known_disagreement,
+    )
     if res.feasible:
         c = res.chosen.solution
         out.summary = (
