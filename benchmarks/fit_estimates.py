@@ -120,7 +120,8 @@ def main(argv=None) -> int:
     best = max(results, key=lambda r: (r["met"], neighbours(r["point"]), r["min_margin_n"]))
     h, s0, piv = best["point"]
     print(
-        f"\nchosen: thickness {h:g} mm, standoff {s0:g} mm, anchor limit {piv:g} deg: {best['met']}/{len(PROBLEMS)} met, "
+        f"\nchosen: thickness {h:g} mm, standoff {s0:g} mm, anchor limit {piv:g} deg: "
+        f"{best['met']}/{len(PROBLEMS)} met, "
         f"{neighbours(best['point'])} grid neighbours meeting every outcome too"
     )
     for row in best["rows"]:

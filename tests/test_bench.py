@@ -73,3 +73,48 @@ def test_a_malformed_problem_is_a_fail_row_and_the_rest_still_run(tmp_path, caps
     assert code == 1 and d["exit_code"] == 1 and "bad.toml" in d["error"]
     assert rows["good.toml"]["passed"] and not rows["bad.toml"]["passed"]
     assert rows["bad.toml"]["got"].startswith("error:") and needle in rows["bad.toml"]["got"]
+
+
+def test_a_known_disagreement_is_reported_apart_never_as_a_pass(tmp_path, capsys):
+    """A problem whose model outcome differs from the paper's only in the keys its
+    known_disagreement names is `disagrees (known)` with its reason: not a pass, counted apart, and
+    the suite does not fail on it; a difference in any other key still fails; a known disagreement
+    that no longer occurs says so."""
+    text = open("problems/grasp/beach_ball.toml", encoding="utf-8").read()
+    assert "expected = { feasible = false" in text
+    wrong = text.replace("expected = { feasible = false", "expected = { feasible = true")
+    reason = 'reason = "the model cannot enclose it although the paper held it (test)"'
+    (tmp_path / "known.toml").write_text(wrong + f'\nknown_disagreement = {{ keys = ["feasible"], {reason} }}\n')
+    (tmp_path / "other.toml").write_text(
+        wrong.replace('enclosure_reason = "exceeds the largest enclosable"', 'enclosure_reason = "no such words"')
+        + f'\nknown_disagreement = {{ keys = ["feasible"], {reason} }}\n'
+    )
+    (tmp_path / "gone.toml").write_text(text + f'\nknown_disagreement = {{ keys = ["feasible"], {reason} }}\n')
+    code = main(["bench", str(tmp_path), "--json", "--workers", "1"])
+    d = json.loads(capsys.readouterr().out)
+    rows = {os.path.basename(r["name"]): r for r in d["problems"]}
+    assert rows["known.toml"]["status"] == "disagrees (known)" and not rows["known.toml"]["passed"]
+    assert "the model cannot enclose it" in rows["known.toml"]["got"]
+    assert rows["other.toml"]["status"] == "FAIL"
+    assert rows["gone.toml"]["status"] == "pass" and "no longer occurs" in rows["gone.toml"]["got"]
+    assert d["summary"]["disagrees_known"] == 1 and d["summary"]["failed"] == 1 and d["summary"]["passed"] == 1
+    assert code == 1 and "other.toml" in d["error"] and "known.toml" not in d["error"]
+    (tmp_path / "other.toml").unlink()
+    assert main(["bench", str(tmp_path)]) == 0
+    assert "1 disagree (known)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("table", "needle"),
+    [
+        ('{ keys = ["mode"], reason = "a long enough reason for the test" }', "'mode' is not a key"),
+        ('{ keys = ["feasible"], reason = "short" }', "must say why"),
+    ],
+)
+def test_a_known_disagreement_must_name_expected_keys_and_a_reason(tmp_path, capsys, table, needle):
+    """known_disagreement may only cover keys of the file's expected table, with a written reason."""
+    text = open("problems/grasp/beach_ball.toml", encoding="utf-8").read()
+    (tmp_path / "bad.toml").write_text(text + f"\nknown_disagreement = {table}\n")
+    main(["bench", str(tmp_path), "--json", "--workers", "1"])
+    d = json.loads(capsys.readouterr().out)
+    assert needle in d["problems"][0]["got"]

@@ -147,6 +147,15 @@ def torus_gap(torus_radius_m: float, x, y):
 # A finger set on the robot, base frame.
 
 
+class FingerShape(NamedTuple):
+    """How an object holds a finger set: its bending and each finger's outward pivot."""
+
+    bending_rad: float
+    """Bending of the fingers on the object [rad] (at most the free bending)."""
+    pivot_rad: tuple[float, float] = (0.0, 0.0)
+    """Outward pivot of the finger at the set's azimuth and of its pair [rad]."""
+
+
 class FingerSetPose(NamedTuple):
     """Both fingers of a set in the base frame."""
 

@@ -309,12 +309,11 @@ def tool_shapes(
     return out
 
 
-def finger_lines(
-    robot: RobotSpec, state: TipState, finger_set: str, pressure_pa: float, bending_rad: float | None = None
-):
+def finger_lines(robot: RobotSpec, state: TipState, finger_set: str, pressure_pa: float, held=None):
     """The axes of a finger set's two fingers, shape (2, n, 3) [m]: on the torus as the model
-    bends them; inflated on the outer wall (a brace) straight out from the wall; else None
-    (stowed: limp on the tail or the wall)."""
+    bends them (``held``: a :class:`~vine_plan.models.contact.FingerShape` where an object
+    blocks and deflects them); inflated on the outer wall (a brace) straight out from the wall;
+    else None (stowed: limp on the tail or the wall)."""
     from vine_plan.models.contact import finger_set_pose
     from vine_plan.models.fingers import finger_of
     from vine_plan.models.membrane import tool_region
@@ -322,9 +321,11 @@ def finger_lines(
     tool = robot.tool(finger_set)
     theta = float(tool_toroid_angle(robot, tool, state.zeta_m))
     if 0.0 <= theta <= math.pi:
-        if bending_rad is not None:  # blocked by the object: never beyond the free shape of the pressure
-            bending_rad = min(bending_rad, float(finger_of(robot, finger_set).bending(pressure_pa)))
-        return finger_set_pose(robot, state, finger_set, pressure_pa, 24, bending_rad).centerlines_m
+        bending_rad, pivot_rad = None, (0.0, 0.0)
+        if held is not None:  # blocked by the object: never beyond the free shape of the pressure
+            bending_rad = min(held.bending_rad, float(finger_of(robot, finger_set).bending(pressure_pa)))
+            pivot_rad = held.pivot_rad
+        return finger_set_pose(robot, state, finger_set, pressure_pa, 24, bending_rad, pivot_rad).centerlines_m
     offset = float(state.zeta_m) + tool.material_m
     if pressure_pa < 10 * KPA or tool_region(robot, state, offset, tool.azimuth_rad) != "wall":
         return None

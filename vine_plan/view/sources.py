@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from vine_plan.errors import InvalidInputError
+from vine_plan.models.contact import FingerShape
 from vine_plan.robot.spec import RobotSpec
 from vine_plan.units import DEG, MM
 from vine_plan.view.scene import (
@@ -149,7 +150,8 @@ def _plan_source(robot: RobotSpec, plan, name: str, fps: float) -> ViewSource:
     if geo:
         src.things.append(Thing(object_shape("/things/object", geo), held))
         if s.get("finger_set") and s.get("bending_deg") is not None:
-            src.bending_rad[s["finger_set"]] = float(s["bending_deg"]) * DEG
+            pivots = tuple(float(p) * DEG for p in s.get("pivot_deg", (0.0, 0.0)))
+            src.bending_rad[s["finger_set"]] = FingerShape(float(s["bending_deg"]) * DEG, pivots)
             src.closed = closed_interval(tl.segments)
     elif plan.kind == "task" and any(st.get("kind") == "grasp" for st in s.get("steps", ())):
         src.notes.append("a task plan does not store its objects: view the task file to see them")

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from vine_plan.models.contact import FingerShape
 from vine_plan.units import DEG, KPA, MM
 from vine_plan.viz.common import motor_panel, offsets_panel, pressure_panel, pyplot, seg_tuples, segment_strip
 from vine_plan.viz.robot2d import draw_base, draw_robot, draw_thing, place_label, view_axes
@@ -172,7 +173,15 @@ def grasp_figure(robot, result):
     draw_base(ax, robot, "top")
     draw_robot(ax, robot, _state(plan.start), {}, "top", color="0.7", label="start pose", tools=False)
     pressures = {robot.tool(ch.finger_set).pressure_channel: ch.finger_pressure_pa, "body": ch.body_pressure_pa}
-    draw_robot(ax, robot, state, pressures, "top", label="grasp pose", bending={ch.finger_set: ch.bending_rad})
+    draw_robot(
+        ax,
+        robot,
+        state,
+        pressures,
+        "top",
+        label="grasp pose",
+        bending={ch.finger_set: FingerShape(ch.bending_rad, ch.pivot_rad)},
+    )
     _tip_path(ax, plan, "top")
     from vine_plan.view.scene import object_geometry, object_shape
 
@@ -214,10 +223,14 @@ def _cross_section(ax, robot, result) -> None:
         )
     from shapely.geometry import LineString
 
-    axis = finger_axis(fg, ch.toroid_rad, ch.bending_rad) / MM
-    label = f"fingers ({fg.thickness_m / MM:.0f} mm thick, {ch.finger_pressure_pa / KPA:.1f} kPa)"
-    for s in (1, -1):  # each finger as its axis thickened to the finger diameter (true scale)
-        outline = LineString(np.column_stack([s * axis[:, 0], axis[:, 1]])).buffer(fg.thickness_m / MM / 2)
+    axes = [finger_axis(fg, ch.toroid_rad, ch.bending_rad, pivot_rad=phi) / MM for phi in ch.pivot_rad]
+    axis = axes[0]
+    label = (
+        f"fingers ({fg.thickness_m / MM:.0f} mm thick, {ch.finger_pressure_pa / KPA:.1f} kPa, "
+        f"pivot {ch.pivot_rad[0] / DEG:.1f}°/{ch.pivot_rad[1] / DEG:.1f}°)"
+    )
+    for s, ax_s in zip((1, -1), axes, strict=True):  # each finger, deflected, thickened to its diameter
+        outline = LineString(np.column_stack([s * ax_s[:, 0], ax_s[:, 1]])).buffer(fg.thickness_m / MM / 2)
         x, y = outline.exterior.xy
         ax.fill(x, y, color="tab:orange", alpha=0.8, ec="tab:brown", lw=0.8, label=label if s > 0 else None)
     span = max(float(np.abs(axis).max()), rt * 2, obj.dims_m[0] / MM) * 1.3
