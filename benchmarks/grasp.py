@@ -76,11 +76,11 @@ def slsqp(nlp, prm, x0):
 
 
 def pressure_objective(nlp, pf_pa: float, pb_pa: float) -> float:
-    """The NLP objective's pressure terms."""
+    """The NLP objective's pressure terms (finger pressure preferred low, body pressure rewarded)."""
     tool = nlp.robot.tool(nlp.finger_set)
     return (
         0.5 * (pf_pa / nlp.robot.pressure[tool.pressure_channel].max_pa) ** 2
-        + 0.5 * (pb_pa / nlp.robot.pressure["body"].max_pa) ** 2
+        - 0.05 * pb_pa / nlp.robot.pressure["body"].max_pa
     )
 
 
@@ -90,11 +90,11 @@ def grid_search(nlp, prm, obj):
     objective -10 t + pressure and motion terms (t: the geometric robustness margins, kept only if the
     SOCP holds (1 + t) times the weight, else 0). Branch and bound: cells in order of their
     best possible score, stopping once no later cell can beat the best found."""
-    from vine_plan.models.contact import finger_axis
+    from vine_plan.models.contact import credited_pivot, finger_axis
     from vine_plan.models.grasp import enclosure_margin
     from vine_plan.models.shapes import sdf
     from vine_plan.models.torus import zeta_for_toroid
-    from vine_plan.planning.forces import check_contact_forces
+    from vine_plan.planning.forces import check_contact_forces, disturbance_wrenches
     from vine_plan.planning.grasp import contact_set, recheck_grasp
     from vine_plan.planning.grasp_nlp import GraspSolution, Status
     from vine_plan.planning.grasp_params import finger_geom
@@ -112,33 +112,35 @@ def grid_search(nlp, prm, obj):
     start_tip, start_zeta = np.asarray(named["start_tip"], float), float(np.ravel(named["start_zeta"])[0])
     t0 = time.perf_counter()
     cells = []
+    credit = credited_pivot(robot, design)
     for th in np.radians(np.arange(60, 181, 3.0)):
         for bend in np.linspace(0.0, nlp.upper("bend"), 16):
-            axis = finger_axis(fg, th, bend)
-            gap = sdf(prm.shape, axis[1:, 0], axis[1:, 1], 0.0 * axis[1:, 1], yc) - h2
-            k = int(np.argmin(gap))
-            if abs(gap[k]) > 5e-4:  # the finger must touch the object
-                continue
-            scale = 0.2 * w.half_width_m + 0.01
-            t_geo = min(
-                1.0,
-                enclosure_margin(th, bend, fg.offset_rad) / math.radians(20),
-                (axis[-1, 1] + h2 - yc - w.top_m) / scale,
-                (w.half_width_m - (axis[-1, 0] - h2)) / scale,
-            )
-            if t_geo < 0:
-                continue
-            for pf in np.arange(nlp.lower("p_finger_kpa"), nlp.upper("p_finger_kpa") + 1e-9, 2.5) * 1e3:
-                if design.bending(pf) < bend:
+            for phi in (0.0, 0.5 * credit, credit):  # both fingers at one pivot
+                axis = finger_axis(fg, th, bend, pivot_rad=phi)
+                gap = sdf(prm.shape, axis[1:, 0], axis[1:, 1], 0.0 * axis[1:, 1], yc) - h2
+                k = int(np.argmin(gap))
+                if abs(gap[k]) > 5e-4:  # the finger must touch the object
                     continue
-                zeta = zeta_for_toroid(rt, th) - tool.material_m
-                motion = 0.5 * (float(np.sum((tip - start_tip) ** 2)) + (zeta - start_zeta) ** 2) / 0.1**2
-                for pb in np.arange(max(nlp.lower("p_body_kpa"), 2.5), nlp.upper("p_body_kpa") + 1e-9, 2.5) * 1e3:
-                    p = pressure_objective(nlp, pf, pb) + motion  # the NLP's terms but its force regularization
-                    cells.append((p - 10 * t_geo, p, t_geo, th, bend, k / (len(gap) - 1), pf, pb))
+                scale = 0.2 * w.half_width_m + 0.01
+                t_geo = min(
+                    1.0,
+                    enclosure_margin(th, bend, fg.offset_rad - phi) / math.radians(20),
+                    (axis[-1, 1] + h2 - yc - w.top_m) / scale,
+                    (w.half_width_m - (axis[-1, 0] - h2)) / scale,
+                )
+                if t_geo < 0:
+                    continue
+                for pf in np.arange(nlp.lower("p_finger_kpa"), nlp.upper("p_finger_kpa") + 1e-9, 2.5) * 1e3:
+                    if design.bending(pf) < bend:
+                        continue
+                    zeta = zeta_for_toroid(rt, th) - tool.material_m
+                    motion = 0.5 * (float(np.sum((tip - start_tip) ** 2)) + (zeta - start_zeta) ** 2) / 0.1**2
+                    for pb in np.arange(max(nlp.lower("p_body_kpa"), 2.5), nlp.upper("p_body_kpa") + 1e-9, 2.5) * 1e3:
+                        p = pressure_objective(nlp, pf, pb) + motion  # the NLP's terms but its force regularization
+                        cells.append((p - 10 * t_geo, p, t_geo, th, bend, k / (len(gap) - 1), pf, pb, phi))
     cells.sort()
     best = math.inf
-    for bound, p, t_geo, th, bend, frac, pf, pb in cells:
+    for bound, p, t_geo, th, bend, frac, pf, pb, phi in cells:
         if bound >= best:
             break
         sol = GraspSolution(
@@ -153,14 +155,18 @@ def grid_search(nlp, prm, obj):
             seating_m=yc,
             bending_rad=bend,
             fraction=frac,
+            pivot_rad=(phi, phi),
             roll_rad=prm.roll_rad,
         )
         if recheck_grasp(robot, obj, sol):
             continue
         p2, contacts = contact_set(robot, obj, sol)
         com = np.array([0.0, yc, 0.0]) + p2.com_m
+        wrenches, _ = disturbance_wrenches(p2.shape, yc, com)
         for t in (t_geo, 0.0):
-            held = check_contact_forces(contacts, com, (1 + t) * p2.weight_n, obj.friction, robot.contact_patch_m)
+            held = check_contact_forces(
+                contacts, com, (1 + t) * p2.weight_n, obj.friction, robot.contact_patch_m, wrenches
+            )
             if held.holds_weight:
                 best = min(best, p - 10 * t)
                 break

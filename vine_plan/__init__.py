@@ -59,7 +59,7 @@ _EXPORTS = {
 }
 """Public name -> the module that defines it (imported on first use, PEP 562)."""
 
-__version__ = "0.6.0"
+__version__ = "0.7.0"
 
 __all__ = [
     "AXES",

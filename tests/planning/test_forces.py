@@ -292,7 +292,7 @@ def _cvxpy_solve_socp(inp):
                 inp["nrm"][i] @ f[:, i] <= inp["caps"][i, j],
             ]
         for r, i in enumerate(inp["fingers"]):
-            cons += [inp["row"][r] @ f[:, i] >= inp["m_lo"][r], inp["row"][r] @ f[:, i] <= inp["m_hi"][r, j]]
+            cons += [inp["row"][r] @ f[:, i] >= inp["m_lo"][r, j], inp["row"][r] @ f[:, i] <= inp["m_hi"][r, j]]
     f0, tau0 = first
     prob = cp.Problem(cp.Maximize(lam - 1e-3 * cp.sum(cp.abs(f0))), cons)
     prob.solve(solver=cp.CLARABEL)

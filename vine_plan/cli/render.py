@@ -199,8 +199,15 @@ def grasp(s: dict) -> list[str]:
     )
     out.append(
         f"  tip {s['tip_mm']} mm, seating {s['seating_mm']:.1f} mm, robustness {s['robustness']:.2f}, "
-        f"margin {s['margin_n']:.3f} N beyond the weight in every direction"
+        f"margin {s['margin_n']:.3f} N beyond the weight against every tested disturbance"
+        + (f" (limited by a force {s['margin_limited_by']})" if s.get("margin_limited_by") else "")
     )
+    for f in s.get("geometry", {}).get("fingers", ()):
+        out.append(
+            f"  {f['name']}: pivot {f['pivot_deg']:.2f} deg (tip travel {f['tip_travel_mm']:.1f} of "
+            f"{f['credited_tip_travel_mm']:.1f} mm credited), squeeze {f['active_moment_nm']:.4f} N m + pivot "
+            f"{f['passive_moment_nm']:.4f} N m; the contact force's moment {f['moment_nm']:.4f} N m"
+        )
     out.append("  segments:")
     out += [f"    {seg['kind']:<10}{seg['duration_s']:>8.2f} s" for seg in s["segments"]]
     out.append(f"  total {s['duration_s']:.2f} s; planned in {s['solve_time_ms']:.1f} ms")

@@ -323,10 +323,13 @@ class Contact(NamedTuple):
     """The object's largest tolerated contact force [N]."""
 
     def moment_range(self, disturbed: bool = False) -> tuple[float, float]:
-        """[M_a, M_a + k_rot φ]: the allowed closing moment of the contact force [N m], at the
-        planned pivot, or with ``disturbed`` at the credited pivot (a disturbance deflects it
-        further, within the measured travel)."""
-        return self.m_active, self.m_active + (max(self.m_credit, self.m_passive) if disturbed else self.m_passive)
+        """The allowed closing moment of the contact force about the finger's base [N m]: at the
+        planned pivot exactly M_a + k_rot φ (the grasp as it is held); with ``disturbed`` within
+        [M_a, M_a + k_rot φ_credit] (a disturbance deflects the pivot further, within the measured
+        travel, or lets it relax)."""
+        if disturbed:
+            return self.m_active, self.m_active + max(self.m_credit, self.m_passive)
+        return self.m_active + self.m_passive, self.m_active + self.m_passive
 
     def normal_capacity(self, disturbed: bool = False) -> float:
         """Largest normal force [N]: a finger's at the planned (or credited) pivot, the torus

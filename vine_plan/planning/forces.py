@@ -5,10 +5,11 @@ constrains the same ones). At contact i with inward normal n_i the object receiv
 a torsional moment τ_i n_i, with ‖(f_i − (f_i·n_i) n_i, τ_i / e)‖ ≤ μ f_i·n_i (e = (2/3) a,
 the soft patch's torsion lever); a normal force of at most the contact's capacity and at
 most the object's ``max_contact_force_n`` (the NLP's caps); contacts only where the bodies
-touch; and for a finger the moment of f_i about its base, in the closing sense, between
-the active squeeze M_a and M_a + k_rot φ: at the planned pivot φ for the weight alone, at
-the credited pivot (anchor limit, 20 mm of measured tip travel) under a disturbance, which
-deflects the pivot further (the geometry's change within that travel is neglected).
+touch; and for a finger the moment of f_i about its base, in the closing sense: for the
+weight alone exactly the active squeeze plus the planned pivot's moment, M_a + k_rot φ (the
+grasp as it is held at the geometry it is drawn in), and under a disturbance between M_a
+and M_a + k_rot φ_credit (the pivot deflects further, up to the anchor limit and 20 mm of
+measured tip travel, or relaxes; the geometry's change within that travel is neglected).
 
 **Load cases.** The weight alone (its forces are the ones reported), and the weight plus
 λ times each unit disturbance wrench of :func:`disturbance_wrenches`: a force through the
@@ -153,7 +154,7 @@ def _solve_socp(inp: dict):
     ``inp``: per touching contact i ``nrm`` (k, 3), ``proj`` (k, 3, 3), ``arm`` (k, 3, 3) (the
     cross-product matrix of the point about the centre of mass), ``tors`` (k, 3) (e n_i), ``mu``;
     ``caps`` (k, cases); the finger moment rows ``fingers`` (indices into the contacts),
-    ``row`` (f, 3), ``m_lo`` (f,), ``m_hi`` (f, cases); ``weight`` (3,) and ``wrench``
+    ``row`` (f, 3), ``m_lo`` and ``m_hi`` (f, cases); ``weight`` (3,) and ``wrench``
     (6, cases) (case 0, the weight alone, has a zero column)."""
     import clarabel
 
@@ -185,9 +186,9 @@ def _solve_socp(inp: dict):
     for j in range(cases):
         for i in range(k):  # normal force within capacity
             A.row([fcol(j, i) + a for a in range(3)], inp["nrm"][i], inp["caps"][i, j])
-        for f, i in enumerate(inp["fingers"]):  # the finger's moment between squeeze and squeeze + pivot
+        for f, i in enumerate(inp["fingers"]):  # the finger's moment within its range in this case
             cols = [fcol(j, i) + a for a in range(3)]
-            A.row(cols, -inp["row"][f], -inp["m_lo"][f])
+            A.row(cols, -inp["row"][f], -inp["m_lo"][f, j])
             A.row(cols, inp["row"][f], inp["m_hi"][f, j])
     tbase = 1 + cases * per
     for i in range(k):  # t >= ±f in the weight-alone case
@@ -279,10 +280,10 @@ def check_contact_forces(
         c = contacts[on[f]]
         r = np.asarray(c.point, float) - np.asarray(c.base, float)
         rows.append(c.sign * np.array([-r[1], r[0], 0.0]))
-        m_lo.append(c.m_active)
+        m_lo.append([c.moment_range(dj)[0] for dj in disturbed])
         m_hi.append([c.moment_range(dj)[1] for dj in disturbed])
     inp["row"] = np.array(rows).reshape(len(fingers), 3)
-    inp["m_lo"] = np.array(m_lo)
+    inp["m_lo"] = np.array(m_lo).reshape(len(fingers), cases)
     inp["m_hi"] = np.array(m_hi).reshape(len(fingers), cases)
     status, out = _solve_socp(inp)
     forces: tuple = ()
