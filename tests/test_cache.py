@@ -103,7 +103,7 @@ def test_an_unwritable_cache_is_skipped(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("a file where the cache folder would be")
     out = tmp_path / "plan.json"
-    r = _cli("grasp", str(ROOT / "problems/grasp/screwdriver.toml"), "-o", str(out), cache_dir=blocker / "c")
+    r = _cli("grasp", str(ROOT / "problems/grasp/plastic_screw.toml"), "-o", str(out), cache_dir=blocker / "c")
     assert r.returncode == 0, r.stderr
     assert out.exists()
 
