@@ -80,7 +80,7 @@ def pressure_objective(nlp, pf_pa: float, pb_pa: float) -> float:
     tool = nlp.robot.tool(nlp.finger_set)
     return (
         0.5 * (pf_pa / nlp.robot.pressure[tool.pressure_channel].max_pa) ** 2
-        - 0.05 * pb_pa / nlp.robot.pressure["body"].max_pa
+        - 1.0 * pb_pa / nlp.robot.pressure["body"].max_pa
     )
 
 

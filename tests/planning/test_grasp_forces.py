@@ -131,3 +131,33 @@ def test_the_reported_fingers_are_the_deflected_ones(summaries):
                 free = finger_axis(fg, th, bend, len(pts) - 1)
                 assert np.max(np.linalg.norm(planar - free, axis=1)) > 1e-3
     assert pivoted >= 1
+
+
+def test_body_pressure_is_not_penalised_where_it_raises_the_margin(summaries):
+    """Pull-out rises with body pressure (paper Fig. 5G) and so does every margin of the model (pivot
+    stiffness, torus capacity): each chosen grasp runs at the highest body pressure the robot allows
+    (its channel's 40 kPa; roller traction holds to 47.8 kPa here)."""
+    from vine_plan.models.body import max_retraction_pressure
+
+    top = min(ROBOT.pressure["body"].max_pa, max_retraction_pressure(ROBOT)) / 1e3
+    for _obj, s in summaries:
+        assert s["body_pressure_kpa"] == pytest.approx(top, abs=0.05), s["object"]
+
+
+def test_a_finger_channel_below_the_inflation_pressure_is_refused_by_the_precheck(tmp_path):
+    """A robot whose finger channel ends below the 10 kPa that inflates the fingers refuses that set's
+    candidates with the reason (it used to reach IPOPT with crossed bounds)."""
+    from importlib import resources
+
+    from vine_plan.robot import load_robot
+
+    text = (resources.files("vine_plan") / "robots" / "prototype.toml").read_text(encoding="utf-8")
+    i, j = text.index("[pressure.finger_a]"), text.index("[pressure.finger_b]")
+    (tmp_path / "robot.toml").write_text(
+        text[:i] + text[i:j].replace("max_kpa = { value = 50", "max_kpa = { value = 8") + text[j:]
+    )
+    robot = load_robot(str(tmp_path / "robot.toml"))
+    res = plan_grasp(robot, load_object("problems/grasp/strawberry.toml"))
+    refused = [c for c in res.candidates if c.solution.finger_set == "fingers_120"]
+    assert refused and all("reaches only 8 kPa" in c.reason for c in refused)
+    assert res.feasible and res.chosen.solution.finger_set == "fingers_70"

@@ -292,7 +292,7 @@ def _objective(robot: RobotSpec, finger_set: str, v: dict, q: dict, d: dict):
     return (
         -10.0 * v["t"]
         + 0.5 * (d["pf"] / pf_max) ** 2
-        - 0.05 * d["pb"] / pb_max
+        - 1.0 * d["pb"] / pb_max
         + 0.5 * motion / 0.1**2
         + 1e-3 * ca.sumsqr(forces) / d["load"] ** 2
     )
@@ -310,7 +310,8 @@ def _variable_bounds(robot: RobotSpec, finger_set: str, mode: str) -> tuple[np.n
         "py": -big,
         "pz": 1e-3,
         "zeta": tool_zeta_for_toroid(robot, tool, 0.0),
-        "p_finger_kpa": max(pf_ch.min_pa, MIN_GRASP_PRESSURE_PA) / KPA,
+        # a channel whose range ends below the inflation pressure is refused by the precheck
+        "p_finger_kpa": min(max(pf_ch.min_pa, MIN_GRASP_PRESSURE_PA), pf_ch.max_pa) / KPA,
         "p_body_kpa": pressure_range(robot, "body")[0] / KPA,
         "seat": 0.0,
         "bend": 0.0,

@@ -35,6 +35,7 @@ from vine_plan.models.grasp import (
 from vine_plan.models.kinematics import launch_angle
 from vine_plan.models.shapes import sdf
 from vine_plan.models.torus import tool_zeta_for_toroid
+from vine_plan.planning.grasp_constraints import MIN_GRASP_PRESSURE_PA
 from vine_plan.planning.grasp_params import OFF_TORUS_M, GraspParams, finger_geom
 from vine_plan.planning.vector_layout import VectorLayout
 from vine_plan.robot.spec import RobotSpec
@@ -154,6 +155,13 @@ def precheck(nlp: GraspProblem, prm: GraspParams) -> str:
     """A clear reason why the candidate cannot work, from exact necessary conditions, or ``""``."""
     robot = nlp.robot
     design, fg = finger_geom(robot, nlp.finger_set)
+    channel = robot.tool(nlp.finger_set).pressure_channel
+    pf_max = robot.pressure[channel].max_pa
+    if pf_max < MIN_GRASP_PRESSURE_PA:
+        return (
+            f"the {channel} channel reaches only {pf_max / KPA:g} kPa, below the "
+            f"{MIN_GRASP_PRESSURE_PA / KPA:g} kPa that inflates {nlp.finger_set} to grasp"
+        )
     r = prm.radius_m
     rt = robot.torus_radius_m
     c = prm.center_m
