@@ -90,13 +90,15 @@ def test_frictionless_contacts_cannot_hold_a_weight_across_the_squeeze():
 
 
 def test_the_pivot_resists_an_in_plane_load_only_through_its_deflection():
-    """A weight pushing the object into the right finger is held when the finger's planned pivot
-    carries a moment; a pivot that is not deflected carries none, whatever it could give under a
-    disturbance."""
-    w = np.array([1.5, 0.0, 0.0])  # pushes toward the right finger
-    assert _check([_finger(1, 0.5, 0.3), _finger(-1, 0.5, 0.3), *_ring()], w).holds_weight
+    """A weight pushing the object into the right finger is held when the right finger's pivot is
+    deflected more than the left's (each finger's moment is exactly squeeze + k_rot φ for the weight
+    alone); pivots that are not deflected carry nothing, whatever they could give under a
+    disturbance; equal pivots only squeeze."""
+    w = np.array([1.5, 0.0, 0.0])  # pushes toward the right finger: N_R - N_L = 1.5 N
+    assert _check([_finger(1, 0.5, 0.2), _finger(-1, 0.5, 0.05), *_ring()], w).holds_weight
     undeflected = [_finger(1, 0.5, 0.0, credit_nm=0.3), _finger(-1, 0.5, 0.0, credit_nm=0.3), *_ring()]
     assert not _check(undeflected, w).holds_weight
+    assert not _check([_finger(1, 0.5, 0.3), _finger(-1, 0.5, 0.3), *_ring()], w).holds_weight
 
 
 def test_the_credited_pivot_gives_a_margin_that_an_uncredited_one_does_not():
@@ -118,21 +120,24 @@ def test_the_torus_pushes_only_where_the_object_touches_it():
 
 def test_a_fragile_objects_force_limit_is_honoured_by_every_contact():
     """An egg's 1 N limit caps the fingers' and the torus's normal forces: the reported forces stay
-    below it, the margin falls with it, and a weight that needs more than it is not held."""
+    below it, the margin falls with it, and a squeeze it cannot tolerate is refused."""
 
-    def grasp(limit):
-        return [_finger(1, 0.9, 0.05, limit_n=limit), _finger(-1, 0.9, 0.05, limit_n=limit), *_ring(0.0, limit)]
+    def grasp(limit, squeeze=0.6, passive=0.02):
+        return [
+            _finger(1, squeeze, passive, credit_nm=0.1, limit_n=limit),
+            _finger(-1, squeeze, passive, credit_nm=0.1, limit_n=limit),
+            *_ring(0.0, limit),
+        ]
 
     w = [0.0, -0.5, -0.6]
     free, capped = _check(grasp(math.inf), w), _check(grasp(1.0), w)
     assert free.holds_weight and capped.holds_weight
     assert capped.margin_n < free.margin_n - 0.05
-    contacts = grasp(1.0)
-    for c, (f, _) in zip(contacts, capped.forces, strict=True):
+    for c, (f, _) in zip(grasp(1.0), capped.forces, strict=True):
         assert float(f @ c.normal) <= 1.0 + 1e-6
-    # across the squeeze the pinch holds 2 μ min(N, limit): 1 N at μ = 0.5 with the limit
-    assert not _check(grasp(1.0), [0.0, 0.0, -1.05]).holds_weight
-    assert _check(grasp(math.inf), [0.0, 0.0, -1.05]).holds_weight
+    # a squeeze of 1.2 N at the fingers is more than the egg tolerates
+    assert _check(grasp(math.inf, 1.2, 0.0), w).holds_weight
+    assert not _check(grasp(1.0, 1.2, 0.0), w).holds_weight
 
 
 def _stick(half_length):
@@ -198,7 +203,8 @@ def test_a_grasp_whose_only_support_is_a_finger_at_its_free_shape_is_refused():
     assert not held(right, 0.1 * weight)
     loaded = right._replace(m_passive=right.m_credit)  # deflected as far as it is credited
     arm = float(inner[1] - right.base[1])
-    assert held(loaded, 0.5 * right.m_credit / arm * weight / np.linalg.norm(weight))
+    pressing = right.m_credit / arm  # the push that deflects it that far [N]
+    assert held(loaded, pressing * weight / np.linalg.norm(weight))
     assert not held(loaded, weight)
 
 
