@@ -122,7 +122,25 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument(
         "--all-candidates",
         action="store_true",
-        help="check every NLP solution, not only down to the chosen one (same choice; a full table)",
+        help="kept for scripts: every candidate is decided (the ranking needs each one's margin)",
+    )
+    gr.add_argument(
+        "--prefer",
+        choices=("margin", "time"),
+        default="margin",
+        help="rank by certified force margin (default; within 10%% of the best, the shorter plan wins) or by "
+        "plan duration among grasps holding at least --min-margin-n",
+    )
+    gr.add_argument(
+        "--min-margin-n",
+        type=finite,
+        default=None,
+        help="with --prefer time: the least margin a grasp must hold [N] (default: half the object's weight)",
+    )
+    gr.add_argument(
+        "--no-prechecks",
+        action="store_true",
+        help="send every candidate through the NLP (no necessary-condition refusals)",
     )
 
     run = add(sub, "run", "run", "run a plan on the digital twin, EPOS2 drives over CANopen, or dry", "robot", "json")

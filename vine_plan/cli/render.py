@@ -175,19 +175,20 @@ def preposition(d: dict) -> list[str]:
 def grasp(s: dict) -> list[str]:
     """Text for ``grasp``."""
     out = [f"object {s['object']}: candidates"]
-    out.append(f"  {'finger set':<13}{'mode':<11}{'roll':>5}  {'result':<10}{'ms':>7}{'iter':>6}  reason")
+    out.append(
+        f"  {'finger set':<13}{'mode':<11}{'roll':>5}  {'status':<11}{'margin N':>9}{'ms':>8}{'iter':>6}  reason"
+    )
     for c in s["candidates"]:
-        result = (
-            "feasible"
-            if c["feasible"]
-            else "unchecked"
-            if not c.get("checked", True)
-            else ("refused" if c["status"] == "optimal" else c["status"])
-        )
+        margin = f"{c['margin_n']:.3f}" if c.get("margin_n") is not None and c["feasible"] else "-"
         out.append(
-            f"  {c['finger_set']:<13}{c['mode']:<11}{c['approach_roll_deg']:>5g}  {result:<10}"
-            f"{c['solve_time_ms']:>7.1f}{c['iterations'] or 0:>6}  {c['reason']}"
+            f"  {c['finger_set']:<13}{c['mode']:<11}{c['approach_roll_deg']:>5g}  {c['status']:<11}{margin:>9}"
+            f"{c['solve_time_ms']:>8.1f}{c['iterations'] or 0:>6}  {c['reason']}"
         )
+    n = s.get("counts", {})
+    out.append(
+        f"  {len(s['candidates'])} candidates: {n.get('feasible', 0)} feasible, {n.get('infeasible', 0)} infeasible, "
+        f"{n.get('undecided', 0)} undecided, {n.get('unchecked', 0)} unchecked"
+    )
     out.append(f"choice: {s['why']}")
     if not s["feasible"]:
         return out

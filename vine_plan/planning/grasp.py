@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vine_plan.errors import InfeasibleError, InvalidInputError
+from vine_plan.models.body import G as GRAVITY
 from vine_plan.models.body import check_pressure
 from vine_plan.models.contact import (
     TOUCH_M,
@@ -69,8 +70,18 @@ class Candidate:
     plan: Plan | None = None
     """The timed plan (None when refused)."""
     checked: bool = True
-    """False for an NLP solution ranked below the chosen one and left unchecked (``plan_grasp``
-    without ``all_candidates``): neither feasible nor refused."""
+    """False for a candidate left unchecked: neither feasible nor refused."""
+
+    @property
+    def verdict(self) -> str:
+        """``feasible`` (passed every check), ``infeasible`` (a precheck or a converged NLP verdict),
+        ``undecided`` (the NLP stopped without one, or its answer failed a later check) or
+        ``unchecked``."""
+        if not self.checked:
+            return "unchecked"
+        if self.feasible:
+            return "feasible"
+        return "infeasible" if self.solution.infeasible else "undecided"
 
 
 @dataclass
@@ -83,6 +94,15 @@ class GraspResult:
     chosen: Candidate | None = None
     timings_ms: dict = field(default_factory=dict)
     why: str = ""
+    runner_up: Candidate | None = None
+    """The grasp ranked second (None when only one passed)."""
+
+    def verdict_counts(self) -> dict[str, int]:
+        """How many candidates are feasible, infeasible, undecided and unchecked."""
+        out = dict.fromkeys(("feasible", "infeasible", "undecided", "unchecked"), 0)
+        for c in self.candidates:
+            out[c.verdict] += 1
+        return out
 
     @property
     def feasible(self) -> bool:
@@ -106,6 +126,7 @@ class GraspResult:
             "feasible": self.feasible,
             "why": self.why,
             "candidates": [_candidate_dict(c) for c in self.candidates],
+            "counts": self.verdict_counts(),
             "solve_time_ms": round(self.timings_ms.get("total", math.nan), 3),
             "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()},
         }
@@ -127,6 +148,15 @@ class GraspResult:
                     "robustness": round(c.robustness, 4),
                     "margin_n": round(self.force.margin_n, 4),
                     "margin_limited_by": self.force.limiting,
+                    "runner_up": None
+                    if self.runner_up is None
+                    else {
+                        "finger_set": self.runner_up.solution.finger_set,
+                        "mode": self.runner_up.solution.mode,
+                        "approach_roll_deg": round(self.runner_up.solution.roll_rad / DEG, 3),
+                        "margin_n": round(self.runner_up.force.margin_n, 4),
+                        "duration_s": round(self.runner_up.plan.duration_s, 3),
+                    },
                     "holds_weight": self.force.holds_weight,
                     "binding": list(c.binding),
                 }
@@ -143,7 +173,8 @@ def _candidate_dict(c: Candidate) -> dict:
         "finger_set": s.finger_set,
         "mode": s.mode,
         "approach_roll_deg": round(s.roll_rad / DEG, 3),
-        "status": s.status.value,
+        "status": c.verdict,
+        "nlp_status": s.status.value,
         "feasible": c.feasible,
         "checked": c.checked,
         "reason": c.reason,
@@ -159,8 +190,16 @@ def _candidate_dict(c: Candidate) -> dict:
             body_pressure_kpa=round(s.body_pressure_pa / KPA, 3),
             bending_deg=round(s.bending_rad / DEG, 3),
         )
+    if s.basis:
+        d["basis"] = s.basis
+        if s.basis == "precheck":
+            d["condition"] = s.condition
+        else:
+            d["min_violation"] = float(f"{s.min_violation:.6g}")
     if c.force is not None:
         d["margin_n"] = round(c.force.margin_n, 4)
+    if c.plan is not None:
+        d["duration_s"] = round(c.plan.duration_s, 3)
     return d
 
 
@@ -296,21 +335,51 @@ def approach_rolls(robot: RobotSpec, obj: ObjectSpec) -> tuple[float, ...]:
     )
 
 
+PREFERENCES = ("margin", "time")
+"""How the planner ranks the grasps that passed every check: by the certified force margin (a
+grasp within :data:`MARGIN_TIE` of the best margin wins by its shorter plan), or by plan
+duration among those whose margin is at least the minimum."""
+MARGIN_TIE = 0.10
+"""Margins within this fraction of the best are ranked by plan duration."""
+
+
+def rank_grasps(ok: list[Candidate], prefer: str = "margin", min_margin_n: float = 0.0) -> list[Candidate]:
+    """The grasps that passed every check, best first: with ``prefer="margin"`` those within
+    :data:`MARGIN_TIE` of the best margin by shorter plan, then the rest by margin; with
+    ``prefer="time"`` those whose margin is at least ``min_margin_n`` by shorter plan (the others
+    are left out)."""
+    if prefer not in PREFERENCES:
+        raise ValueError(f"prefer {prefer!r}: must be one of {PREFERENCES}")
+    if prefer == "time":
+        return sorted((c for c in ok if c.force.margin_n >= min_margin_n), key=lambda c: c.plan.duration_s)
+    if not ok:
+        return []
+    best = max(c.force.margin_n for c in ok)
+    near = [c for c in ok if c.force.margin_n >= (1.0 - MARGIN_TIE) * best]
+    rest = [c for c in ok if c not in near]
+    return sorted(near, key=lambda c: (c.plan.duration_s, -c.force.margin_n)) + sorted(
+        rest, key=lambda c: -c.force.margin_n
+    )
+
+
 def plan_grasp(
     robot: RobotSpec,
     obj: ObjectSpec,
     start: TipState | None = None,
     rolls: tuple[float, ...] | None = None,
     all_candidates: bool = False,
+    prefer: str = "margin",
+    min_margin_n: float | None = None,
+    prechecks: bool = True,
 ) -> GraspResult:
     """Plan a grasp of ``obj``: every candidate (finger set, mode, approach roll) solved by the
-    NLP, the solutions ranked (robustness first, then objective) and put through the re-check,
-    the contact forces and the sequence in that order; the first that passes is chosen. An
+    NLP (after its prechecks, unless ``prechecks`` is False), every solution put through the
+    re-check, the contact forces and the sequence, and the grasps that pass ranked by
+    :func:`rank_grasps` (``prefer``; ``min_margin_n`` defaults to half the object's weight). An
     infeasible object gives a result with ``plan = None`` and every candidate's reason.
-
-    The solutions ranked below the chosen one are left unchecked (``checked = False``) unless
-    ``all_candidates`` (which chooses the same one, and decides every candidate). ``rolls``
-    overrides the approach rolls (a task cannot turn the base mid-way)."""
+    ``all_candidates`` is kept for scripts: every candidate is decided. ``rolls`` overrides the
+    approach rolls (a task cannot turn the base mid-way)."""
+    del all_candidates  # every NLP solution is checked: the ranking needs each one's margin
     t0 = time.perf_counter()
     start = TipState.home(robot) if start is None else start
     validate_tip(start.tip_m, "start tip")
@@ -323,6 +392,8 @@ def plan_grasp(
             raise InvalidInputError(
                 f"{obj.name}: finger_sets: {name!r} is not a finger set of robot {robot.name!r} ({', '.join(sets)})"
             )
+    weight_n = obj.mass_kg * GRAVITY
+    min_margin = 0.5 * weight_n if min_margin_n is None else min_margin_n
     seens, tasks = [], []
     for roll in approach_rolls(robot, obj) if rolls is None else rolls:
         seen = obj.rolled(roll)  # the world-fixed object from the turned base
@@ -332,44 +403,46 @@ def plan_grasp(
                 if mode in obj.modes:
                     seens.append(seen)
                     tasks.append((grasp_nlp(robot, fs, mode), prm))
-    sols = list(zip(seens, solve_many(tasks), strict=True))
+    sols = list(zip(seens, solve_many(tasks, prechecks), strict=True))
     t1 = time.perf_counter()
     timings = {"nlp": (t1 - t0) * 1e3}
     cands = [Candidate(s, seen, reason=s.reason) for seen, s in sols]
-    ranked = sorted(
-        (i for i, c in enumerate(cands) if c.solution.feasible),
-        key=lambda i: (-round(cands[i].solution.robustness, 3), cands[i].solution.objective),
-    )
-    ok = []
-    for i in ranked:
-        if ok and not all_candidates:
-            cands[i].checked = False
-            cands[i].reason = "not checked: a better-ranked candidate was chosen (all candidates: --all-candidates)"
-            continue
-        cands[i] = _evaluate(robot, cands[i].obj, cands[i].solution, start, timings)
-        if cands[i].feasible:
-            ok.append(cands[i])
+    for i, c in enumerate(cands):
+        if c.solution.feasible:
+            cands[i] = _evaluate(robot, c.obj, c.solution, start, timings)
+    ok = [c for c in cands if c.feasible]
     result = GraspResult(robot, obj, cands, timings_ms=timings)
+    ranked = rank_grasps(ok, prefer, min_margin)
     timings["total"] = (time.perf_counter() - t0) * 1e3
-    if not ok:
-        result.why = "no feasible grasp: " + " | ".join(
+    if not ranked:
+        counts = result.verdict_counts()
+        head = (
+            f"no grasp holds {min_margin:.2f} N beyond its weight (--min-margin-n) among {len(ok)} feasible: "
+            if ok
+            else f"no feasible grasp ({counts['infeasible']} infeasible, {counts['undecided']} undecided): "
+        )
+        result.why = head + " | ".join(
             f"{c.solution.finger_set}/{c.solution.mode}{_roll_tag(c.solution)}: {c.reason}" for c in cands
         )
         return result
-    ch = result.chosen = ok[0]
+    ch = result.chosen = ranked[0]
     s = ch.solution
-    result.why = (
-        f"{s.mode} grasp with {s.finger_set}{_roll_tag(s, ' at roll ')}: robustness {s.robustness:.2f}, "
-        f"objective {s.objective:.3f}, "
-        f"holds {ch.force.margin_n:.2f} N more in every direction"
-        + (
-            f" (best of {len(ok)} feasible)"
-            if len(ok) > 1
-            else f" (the best-ranked of {len(ranked)} NLP solutions that passed every check)"
-            if not all_candidates and len(ranked) > 1
-            else " (the only feasible candidate)"
-        )
+    rule = (
+        f"the shortest plan within {MARGIN_TIE:.0%} of the best margin"
+        if prefer == "margin"
+        else f"the shortest plan holding at least {min_margin:.2f} N"
     )
+    result.why = (
+        f"{s.mode} grasp with {s.finger_set}{_roll_tag(s, ' at roll ')}: holds {ch.force.margin_n:.2f} N beyond its "
+        f"weight against every tested disturbance, plan {ch.plan.duration_s:.1f} s ({rule}, of {len(ok)} feasible)"
+    )
+    if len(ranked) > 1:
+        r = ranked[1].solution
+        result.why += (
+            f"; runner-up: {r.mode} with {r.finger_set}{_roll_tag(r, ' at roll ')}, "
+            f"{ranked[1].force.margin_n:.2f} N, plan {ranked[1].plan.duration_s:.1f} s"
+        )
+        result.runner_up = ranked[1]
     ch.plan.summary = result.summary()
     return result
 

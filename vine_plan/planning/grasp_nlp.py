@@ -36,7 +36,7 @@ class Status(Enum):
     OPTIMAL = "optimal"
     INFEASIBLE = "infeasible"
     PRECHECK_FAILED = "precheck_failed"
-    SOLVER_FAILED = "solver_failed"
+    UNDECIDED = "undecided"
 
 
 @dataclass(frozen=True)
@@ -77,6 +77,13 @@ class GraspSolution:
     """Roll of the base about its axis for this grasp [rad] (0 = as mounted)."""
     binding: tuple[str, ...] = ()
     """Constraints active at the solution."""
+    basis: str = ""
+    """Why an infeasible verdict holds: ``precheck`` (a necessary condition, :attr:`condition`) or
+    ``converged`` (IPOPT's infeasibility detection, :attr:`min_violation`)."""
+    condition: str = ""
+    """The precheck's condition that refused the candidate."""
+    min_violation: float = math.nan
+    """Least constraint violation reached where IPOPT converged to infeasibility (scaled rows)."""
     stats: dict = field(default_factory=dict)
     """Solver statistics: iterations, return status, time."""
 
@@ -84,6 +91,11 @@ class GraspSolution:
     def feasible(self) -> bool:
         """Whether the NLP found a grasp (the planner's later checks may still refuse it)."""
         return self.status is Status.OPTIMAL
+
+    @property
+    def infeasible(self) -> bool:
+        """Whether the candidate was decided infeasible (by a precheck or a converged verdict)."""
+        return self.status in (Status.INFEASIBLE, Status.PRECHECK_FAILED)
 
 
 @dataclass
@@ -231,6 +243,8 @@ def nlp_cache_key(finger_set: str, mode: str) -> str:
 
 
 _CACHE: dict[tuple[str, str, str], GraspNLP] = {}
+_PRECHECK = object()
+"""Default of :func:`solve_grasp_nlp`'s ``refusal``: run the precheck."""
 
 
 def grasp_nlp(robot: RobotSpec, finger_set: str, mode: str) -> GraspNLP:
@@ -316,28 +330,73 @@ def _at(roll_rad: float) -> str:
     return f" at roll {math.degrees(roll_rad):.0f} deg" if roll_rad else ""
 
 
-def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, reason: str | None = None) -> GraspSolution:
+RESOLVE_ROUNDS = 4
+"""Further IPOPT runs (of ``max_iter`` each) that continue a start which stopped at the iteration
+limit, from where it stopped: an iteration limit is never a verdict."""
+CONVERGED_INFEASIBLE = ("Infeasible_Problem_Detected",)
+"""IPOPT's own infeasibility detection: its restoration phase converged to a point of locally
+least constraint violation that is not feasible."""
+
+
+def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, refusal=_PRECHECK) -> GraspSolution:
     """Solve for one object; a failure is a value with its reason, never an exception.
-    ``reason``: the precheck's answer when the caller already has it."""
+
+    ``refusal``: the precheck's answer when the caller already has it (None: the candidate goes
+    to the NLP unchecked, as with ``--no-prechecks``). The answer's status is a verdict:
+    OPTIMAL (a grasp), INFEASIBLE with a basis (``precheck`` naming its condition, or
+    ``converged``: IPOPT's infeasibility detection, with the least violation it reached), or
+    UNDECIDED (every start, continued past the iteration limit, still open)."""
     t0 = time.perf_counter()
-    reason = precheck(nlp, prm) if reason is None else reason
+    refusal = precheck(nlp, prm) if refusal is _PRECHECK else refusal
     common = {"finger_set": nlp.finger_set, "mode": nlp.mode, "roll_rad": prm.roll_rad}
-    if reason:
+    if refusal:
         stats = {
             "iterations": 0,
             "return_status": "precheck",
             "solve_time_ms": (time.perf_counter() - t0) * 1e3,
             "success": False,
         }
-        return GraspSolution(status=Status.PRECHECK_FAILED, reason=reason, stats=stats, **common)
+        return GraspSolution(
+            status=Status.PRECHECK_FAILED,
+            reason=refusal.reason,
+            basis="precheck",
+            condition=refusal.condition,
+            stats=stats,
+            **common,
+        )
     lbx, ubx = bounds(nlp, prm)
-    starts = 0
+
+    def run(x0, lam=None):
+        kw = {} if lam is None else {"lam_x0": lam[0], "lam_g0": lam[1]}
+        out = nlp.solver(x0=np.clip(x0, lbx, ubx), p=prm.vector, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg, **kw)
+        return out, nlp.solver.stats()
+
+    def violation(x):
+        g = np.asarray(nlp.g_fn(x, prm.vector)).ravel()
+        return g, np.maximum(nlp.lbg - g, 0) + np.maximum(g - nlp.ubg, 0)
+
+    starts, iterations, ends = 0, 0, []
+    sol = st = None
     for x0 in initial_guesses(nlp, prm):
         starts += 1
-        sol = nlp.solver(x0=np.clip(x0, lbx, ubx), p=prm.vector, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
-        st = nlp.solver.stats()
+        sol, st = run(x0)
+        iterations += int(st.get("iter_count", 0))
+        ends.append((sol, st))
         if st.get("success", False):
             break
+    if not st.get("success", False) and not any(e[1].get("return_status") in CONVERGED_INFEASIBLE for e in ends):
+        # every start stopped without a verdict: continue the least violated one where it stopped
+        sol, st = min(ends, key=lambda e: float(violation(np.asarray(e[0]["x"]).ravel())[1].max(initial=0)))
+        for _ in range(RESOLVE_ROUNDS):
+            if st.get("return_status") != "Maximum_Iterations_Exceeded":
+                break
+            sol, st = run(np.asarray(sol["x"]).ravel(), (np.asarray(sol["lam_x"]), np.asarray(sol["lam_g"])))
+            iterations += int(st.get("iter_count", 0))
+            ends.append((sol, st))
+    if not st.get("success", False):
+        converged = [e for e in ends if e[1].get("return_status") in CONVERGED_INFEASIBLE]
+        if converged:
+            sol, st = min(converged, key=lambda e: float(violation(np.asarray(e[0]["x"]).ravel())[1].max(initial=0)))
     elapsed = time.perf_counter() - t0
     # IPOPT relaxes bounds by ~1e-8: the constraints are judged where it stopped (clipping first
     # would break equalities through large coefficients, a torus sample's 30 N capacity times its
@@ -345,35 +404,46 @@ def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, reason: str | None = None) 
     x_raw = np.asarray(sol["x"]).ravel()
     x = np.clip(x_raw, lbx, ubx)
     v = nlp.variables.unpack(x)
-    g = np.asarray(nlp.g_fn(x_raw, prm.vector)).ravel()
+    g, viol = violation(x_raw)
     stats = {
-        "iterations": int(st.get("iter_count", -1)),
+        "iterations": iterations,
         "return_status": st.get("return_status", ""),
         "solve_time_ms": elapsed * 1e3,
         "success": bool(st.get("success", False)),
         "starts": starts,
         "x": x,
     }
-    viol = np.maximum(nlp.lbg - g, 0) + np.maximum(g - nlp.ubg, 0)
-    if viol.max(initial=0) <= FEAS_TOL and v["t"] >= -1e-9 and not stats["success"]:
-        stats["note"] = "stopped at the iteration limit: feasible, optimality not proven"
-    elif not stats["success"] or viol.max(initial=0) > FEAS_TOL:
-        worst = int(np.argmax(viol))
-        status = (
-            Status.INFEASIBLE
-            if "Infeasible" in stats["return_status"] or viol.max() > FEAS_TOL
-            else Status.SOLVER_FAILED
-        )
-        reason = (
-            f"no {nlp.mode} grasp with {nlp.finger_set}{_at(prm.roll_rad)}: {nlp.labels[worst]} violated by "
-            f"{viol[worst]:.3g} (IPOPT: {stats['return_status']})"
-        )
-        if nlp.mode == "enclosure":
-            _, fg = finger_geom(nlp.robot, nlp.finger_set)
-            tight = closing_configurations(fg, nlp.upper("bend"), prm, slack_m=1e-3)
-            if tight.with_crossing and not tight.without_crossing:
-                reason = f"the fingers of {nlp.finger_set} interdigitate (they close on it only by crossing): " + reason
-        return GraspSolution(status=status, reason=reason, objective=float(sol["f"]), stats=stats, **common)
+    worst = int(np.argmax(viol))
+    feasible_point = viol.max(initial=0) <= FEAS_TOL
+    if not feasible_point or not stats["success"]:
+        if feasible_point:  # a feasible point at a stop that proved nothing: a grasp all the same
+            stats["note"] = f"stopped ({stats['return_status']}) at a feasible point: optimality not proven"
+        else:
+            converged = stats["return_status"] in CONVERGED_INFEASIBLE
+            status = Status.INFEASIBLE if converged else Status.UNDECIDED
+            what = (
+                f"least violation {viol[worst]:.3g} ({nlp.labels[worst]}) at IPOPT's converged infeasibility"
+                if converged
+                else f"undecided after {iterations} iterations from {starts} starts: {nlp.labels[worst]} still "
+                f"violated by {viol[worst]:.3g} (IPOPT: {stats['return_status']})"
+            )
+            reason = f"no {nlp.mode} grasp with {nlp.finger_set}{_at(prm.roll_rad)}: {what}"
+            if nlp.mode == "enclosure":
+                _, fg = finger_geom(nlp.robot, nlp.finger_set)
+                tight = closing_configurations(fg, nlp.upper("bend"), prm, slack_m=1e-3)
+                if tight.with_crossing and not tight.without_crossing:
+                    reason = (
+                        f"the fingers of {nlp.finger_set} interdigitate (they close on it only by crossing): " + reason
+                    )
+            return GraspSolution(
+                status=status,
+                reason=reason,
+                objective=float(sol["f"]),
+                basis="converged" if converged else "",
+                min_violation=float(viol[worst]) if converged else math.nan,
+                stats=stats,
+                **common,
+            )
     active = tuple(
         lab
         for lab, gi, lo, hi in zip(nlp.labels, g, nlp.lbg, nlp.ubg, strict=True)

@@ -151,53 +151,98 @@ def closing_configurations(fg: FingerGeom, max_bend: float, prm: GraspParams, sl
     return Closing(bool(np.any(around & ~c.crossing)), bool(np.any(around)))
 
 
-def precheck(nlp: GraspProblem, prm: GraspParams) -> str:
-    """A clear reason why the candidate cannot work, from exact necessary conditions, or ``""``."""
+class Refusal(NamedTuple):
+    """A precheck's verdict: the necessary condition that fails, and why in words."""
+
+    condition: str
+    """The condition's name (``reach``, ``collapse``, ``largest enclosable``, …)."""
+    reason: str
+    """The one-line reason with the numbers."""
+
+
+def precheck(nlp: GraspProblem, prm: GraspParams) -> Refusal | None:
+    """Why the candidate cannot work, from a necessary condition the model implies (each derived in
+    docs/grasp_model.md), or None."""
     robot = nlp.robot
     design, fg = finger_geom(robot, nlp.finger_set)
     channel = robot.tool(nlp.finger_set).pressure_channel
     pf_max = robot.pressure[channel].max_pa
     if pf_max < MIN_GRASP_PRESSURE_PA:
-        return (
-            f"the {channel} channel reaches only {pf_max / KPA:g} kPa, below the "
-            f"{MIN_GRASP_PRESSURE_PA / KPA:g} kPa that inflates {nlp.finger_set} to grasp"
+        return Refusal(
+            "inflation pressure",
+            (
+                f"the {channel} channel reaches only {pf_max / KPA:g} kPa, below the "
+                f"{MIN_GRASP_PRESSURE_PA / KPA:g} kPa that inflates {nlp.finger_set} to grasp"
+            ),
         )
     r = prm.radius_m
     rt = robot.torus_radius_m
     c = prm.center_m
     distance = float(np.linalg.norm(c))
+    # reach: the tip (the distal-plane centre) lies within the body's deployable length (each wall
+    # span, from a roller at the body radius, is at most that long), and the object touches a finger
+    # that reaches no further than its base on the torus plus its standoff, length and thickness
+    reach = (
+        robot.deployable_length_m
+        + robot.body_radius_m
+        + 2 * rt
+        + design.standoff_m
+        + design.length_m
+        + design.thickness_m
+    )
+    a1, a2, a3 = prm.shape.half
+    bounding = math.hypot(a1, math.hypot(a2, a3) + prm.shape.rho_cs) + prm.shape.rho  # object's bounding sphere
+    if distance - bounding > reach:
+        return Refusal(
+            "reach",
+            f"the object is {distance * 1e3:.0f} mm from the base; its nearest point is beyond the "
+            f"{reach * 1e3:.0f} mm that {nlp.finger_set} can reach at the {robot.deployable_length_m * 1e3:.0f} mm "
+            "deployable length",
+        )
     shortest = max(distance - design.length_m - rt - r, robot.min_length_m)
     beta = launch_angle(c, -prm.gravity)
     pb_max_kpa = nlp.upper("p_body_kpa")
     pb_max = pb_max_kpa * KPA
     if collapse_margin(robot, pb_max, shortest, prm.mass_kg, beta) < 0:
-        return (
-            f"the body would collapse carrying {prm.mass_kg * 1e3:.0f} g at {distance * 1e3:.0f} mm "
-            f"from the base even at the highest body pressure {pb_max_kpa:g} kPa (longest unsupported span "
-            f"{max_unsupported_span(robot, pb_max, prm.mass_kg, beta) * 1e3:.0f} mm)"
+        return Refusal(
+            "collapse",
+            (
+                f"the body would collapse carrying {prm.mass_kg * 1e3:.0f} g at {distance * 1e3:.0f} mm "
+                f"from the base even at the highest body pressure {pb_max_kpa:g} kPa (longest unsupported span "
+                f"{max_unsupported_span(robot, pb_max, prm.mass_kg, beta) * 1e3:.0f} mm)"
+            ),
         )
     max_bend = nlp.upper("bend")
     if nlp.mode == "enclosure":
         big, _, _ = largest_enclosable_radius(fg, max_bend)
         if prm.circular and r > big + 1e-4:
-            return (
-                f"object width {2 * r * 1e3:.0f} mm across {nlp.finger_set} exceeds the largest enclosable "
-                f"{2 * big * 1e3:.0f} mm: the fingertips cannot reach beyond its widest section"
+            return Refusal(
+                "largest enclosable",
+                (
+                    f"object width {2 * r * 1e3:.0f} mm across {nlp.finger_set} exceeds the largest enclosable "
+                    f"{2 * big * 1e3:.0f} mm: the fingertips cannot reach beyond its widest section"
+                ),
             )
         closing = closing_configurations(fg, max_bend, prm)
         if not closing.without_crossing:
             if closing.with_crossing:
-                return (
-                    f"the fingers of {nlp.finger_set} interdigitate: wherever they would close on the object beyond "
-                    f"its widest section ({2 * prm.widest.half_width_m * 1e3:.0f} mm wide), they cross each other "
-                    "first"
+                return Refusal(
+                    "interdigitation",
+                    (
+                        f"the fingers of {nlp.finger_set} interdigitate: wherever they would close on the object "
+                        f"beyond its widest section ({2 * prm.widest.half_width_m * 1e3:.0f} mm wide), they cross "
+                        "each other first"
+                    ),
                 )
-            return (
-                f"the fingers of {nlp.finger_set} cannot close on the object seated on the torus beyond its "
-                f"widest section ({2 * prm.widest.half_width_m * 1e3:.0f} mm wide, "
-                f"{2 * prm.widest.half_depth_m * 1e3:.0f} mm deep)"
+            return Refusal(
+                "cannot close",
+                (
+                    f"the fingers of {nlp.finger_set} cannot close on the object seated on the torus beyond its "
+                    f"widest section ({2 * prm.widest.half_width_m * 1e3:.0f} mm wide, "
+                    f"{2 * prm.widest.half_depth_m * 1e3:.0f} mm deep)"
+                ),
             )
-        return ""
+        return None
     # fingertip: both contacts lie on one line across the fingers, so the weight's moment about
     # that line can only be resisted by the patches' torsion
     *_, ty, _h = _coarse_maps(fg, max_bend)
@@ -210,9 +255,12 @@ def precheck(nlp: GraspProblem, prm: GraspParams) -> str:
     wy, ww = float(prm.weight_n[1]), float(prm.weight_n[2])
     rw = float(prm.com_m[2])
     if lo_ry > hi_ry:
-        return (
-            f"the fingertips of {nlp.finger_set} cannot reach the object's sides clear of the torus "
-            f"(they reach {y_tip_max * 1e3:.0f} mm, the object needs {(floor - depth) * 1e3:.0f} mm)"
+        return Refusal(
+            "reach beside the torus",
+            (
+                f"the fingertips of {nlp.finger_set} cannot reach the object's sides clear of the torus "
+                f"(they reach {y_tip_max * 1e3:.0f} mm, the object needs {(floor - depth) * 1e3:.0f} mm)"
+            ),
         )
     ry = min(max(0.0, lo_ry), hi_ry) if ww != 0 else lo_ry
     cands = [lo_ry, hi_ry, ry]
@@ -224,12 +272,15 @@ def precheck(nlp: GraspProblem, prm: GraspParams) -> str:
     n_max = min(n_max, prm.fmax_n)
     tcap = 2 * torsional_capacity(prm.friction, robot.contact_patch_m, n_max)
     if need > tcap:
-        return (
-            f"rotational slip: the weight makes at least {need:.4f} N m about the line through the fingertips "
-            f"(centre-of-mass offset and reach), above the fingertips' torsional capacity {tcap:.4f} N m at full "
-            "pressure"
+        return Refusal(
+            "rotational slip",
+            (
+                f"rotational slip: the weight makes at least {need:.4f} N m about the line through the fingertips "
+                f"(centre-of-mass offset and reach), above the fingertips' torsional capacity {tcap:.4f} N m at full "
+                "pressure"
+            ),
         )
-    return ""
+    return None
 
 
 def initial_guesses(nlp: GraspProblem, prm: GraspParams, k: int = SEEDS) -> list[np.ndarray]:

@@ -1,0 +1,140 @@
+"""Issue 23's verdicts and choice: infeasible only by a precheck or a converged verdict, never by an
+iteration limit; the strongest grasp chosen with its runner-up; prechecks that never refuse a grasp
+the NLP would find."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from vine_plan.cli import main
+from vine_plan.models.objects import load_object, parse_object
+from vine_plan.planning.grasp import MARGIN_TIE, plan_grasp
+from vine_plan.planning.grasp_nlp import CONVERGED_INFEASIBLE, Status
+from vine_plan.robot import default_robot
+
+ROBOT = default_robot()
+NAMES = ("strawberry", "ball", "rectangular_object", "screwdriver", "beach_ball")
+
+
+@pytest.fixture(scope="module")
+def results():
+    return {n: plan_grasp(ROBOT, load_object(f"problems/grasp/{n}.toml")) for n in NAMES}
+
+
+def test_no_infeasible_verdict_comes_from_an_iteration_limit(results):
+    """Every infeasible candidate has a basis: a named precheck condition, or IPOPT's converged
+    infeasibility with the least violation it reached; an iteration limit is undecided."""
+    for name, res in results.items():
+        for c in res.candidates:
+            s = c.solution
+            if c.verdict == "infeasible":
+                assert s.basis in ("precheck", "converged"), (name, c.reason)
+                if s.basis == "precheck":
+                    assert s.condition and s.status is Status.PRECHECK_FAILED
+                else:
+                    assert s.stats["return_status"] in CONVERGED_INFEASIBLE and s.min_violation > 0
+            if s.stats.get("return_status") == "Maximum_Iterations_Exceeded" and not s.feasible:
+                assert c.verdict == "undecided", (name, c.reason)
+
+
+def test_the_chosen_grasp_holds_within_ten_percent_of_the_strongest(results):
+    """Ranked by the certified margin: the choice is within 10 % of the best feasible margin, and
+    the runner-up is named with its margin."""
+    for name, res in results.items():
+        ok = [c for c in res.candidates if c.feasible]
+        if not ok:
+            assert not res.feasible
+            continue
+        best = max(c.force.margin_n for c in ok)
+        assert res.force.margin_n >= (1 - MARGIN_TIE) * best - 1e-12, name
+        if len(ok) > 1:
+            assert res.runner_up is not None and "runner-up" in res.why, name
+            assert f"{res.runner_up.force.margin_n:.2f} N" in res.why
+    # the paper: enclosure grasps hold more than fingertip ones (Fig. 5G); the planner now takes them
+    assert results["strawberry"].chosen.solution.mode == "enclosure"
+    assert results["rectangular_object"].chosen.solution.mode == "enclosure"
+
+
+def test_prefer_time_takes_the_shortest_plan_that_holds_the_minimum(results):
+    """--prefer time ranks by plan duration among the grasps holding at least --min-margin-n."""
+    obj = results["strawberry"].obj
+    fast = plan_grasp(ROBOT, obj, prefer="time", min_margin_n=0.01)
+    ok = [c for c in fast.candidates if c.feasible and c.force.margin_n >= 0.01]
+    assert fast.plan.duration_s == pytest.approx(min(c.plan.duration_s for c in ok))
+    strict = plan_grasp(ROBOT, obj, prefer="time", min_margin_n=1e3)
+    assert not strict.feasible and "--min-margin-n" in strict.why
+
+
+def test_an_object_out_of_reach_is_refused_by_the_reach_precheck():
+    """An object 1.4 m away (the body deploys 1.1 m) is refused by every candidate's reach
+    condition, before any NLP runs."""
+    obj = parse_object(
+        {"shape": "sphere", "diameter_mm": 50, "mass_g": 20, "friction": 0.6, "position_mm": [0, 0, 1400]}, "far"
+    )
+    res = plan_grasp(ROBOT, obj)
+    assert not res.feasible
+    assert all(c.solution.condition == "reach" and c.solution.stats["iterations"] == 0 for c in res.candidates)
+
+
+def _family(seed, n):
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        shape = ("sphere", "cylinder", "box")[i % 3]
+        d = {
+            "shape": shape,
+            "mass_g": float(rng.uniform(5, 1000)),
+            "friction": float(rng.uniform(0.1, 1.0)),
+            "position_mm": [float(rng.uniform(-80, 80)), float(rng.uniform(-80, 80)), float(rng.uniform(450, 750))],
+        }
+        size = float(rng.uniform(5, 300))
+        if shape == "sphere":
+            d["diameter_mm"] = size
+        elif shape == "cylinder":
+            d.update(diameter_mm=size, length_mm=float(rng.uniform(20, 300)), axis=[1, 0, 0])
+        else:
+            d.update(size_mm=[size, float(rng.uniform(5, 300)), float(rng.uniform(5, 300))], axis=[0, 0, 1])
+        try:
+            yield parse_object(d, f"random {i}")
+        except Exception:  # noqa: BLE001 - an object the robot's body would contain is skipped
+            continue
+
+
+def test_no_precheck_refuses_a_grasp_the_nlp_would_find():
+    """Over a seeded random family, every candidate a precheck refuses stays without a grasp when
+    the prechecks are turned off (the conditions are necessary ones)."""
+    refused = 0
+    for obj in _family(23, 5):
+        try:
+            with_pc = plan_grasp(ROBOT, obj)
+        except Exception:  # noqa: BLE001 - inside the robot: bad input, not a precheck
+            continue
+        keys = [
+            (c.solution.finger_set, c.solution.mode, c.solution.roll_rad)
+            for c in with_pc.candidates
+            if c.solution.basis == "precheck"
+        ]
+        if not keys:
+            continue
+        without = plan_grasp(ROBOT, obj, prechecks=False)
+        by = {(c.solution.finger_set, c.solution.mode, c.solution.roll_rad): c for c in without.candidates}
+        for k in keys:
+            refused += 1
+            assert not by[k].feasible, (obj.name, k, with_pc.candidates)
+    assert refused >= 3
+
+
+def test_json_carries_each_candidates_status_and_basis(capsys):
+    """`grasp --json`: every candidate's status is feasible, infeasible, undecided or unchecked; an
+    infeasible one has its basis; the counts add up; an infeasible object exits 3 saying how many
+    were undecided."""
+    assert main(["grasp", "problems/grasp/screwdriver.toml", "--json"]) == 3
+    d = json.loads(capsys.readouterr().out)
+    assert sum(d["counts"].values()) == len(d["candidates"])
+    for c in d["candidates"]:
+        assert c["status"] in ("feasible", "infeasible", "undecided", "unchecked")
+        if c["status"] == "infeasible":
+            assert c["basis"] in ("precheck", "converged")
+            assert ("condition" in c) if c["basis"] == "precheck" else math.isfinite(c["min_violation"])
+    assert f"{d['counts']['undecided']} undecided" in d["error"]
