@@ -71,7 +71,10 @@ def test_finger_contacts_use_the_normal_capacity_law_at_their_own_pivots():
                 law = min(finger_normal_capacity(c.m_block, c.m_passive, c.lever_m), limit)
                 assert c.max_normal_n == law == c.normal_capacity()
                 assert c.normal_capacity(True) == min(finger_normal_capacity(c.m_block, c.m_credit, c.lever_m), limit)
-                assert c.moment_range() == (c.m_active, c.m_active + c.m_passive)
+                held = c.m_active + c.m_passive
+                lo, hi = c.moment_range()
+                assert lo <= held <= hi and hi - lo <= 0.02 * abs(held) + 2e-6 + 1e-12  # M_a + k φ within 1 %
+                assert c.moment_range(True) == (c.m_active, c.m_active + max(c.m_credit, c.m_passive))
 
 
 def test_the_pivot_stiffness_is_the_measured_tip_stiffness_times_the_fingers_own_length_squared():

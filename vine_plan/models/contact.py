@@ -65,6 +65,9 @@ TOUCH_M = 0.5e-3
 """Gap below which two bodies touch [m] (the contact tolerance)."""
 RING_SAMPLES = 12
 """Samples of the torus core circle in the object–torus clearance and contacts."""
+MOMENT_TOLERANCE = 0.01
+"""Relative tolerance of a held finger's moment on M_a + k_rot φ (the NLP solves on smoothed
+bodies, the force check on exact ones)."""
 REFERENCE_PRESSURE_PA = 50e3
 """Finger pressure of the paper's stiffness and pull-out measurements (S12) [Pa]."""
 
@@ -324,12 +327,15 @@ class Contact(NamedTuple):
 
     def moment_range(self, disturbed: bool = False) -> tuple[float, float]:
         """The allowed closing moment of the contact force about the finger's base [N m]: at the
-        planned pivot exactly M_a + k_rot φ (the grasp as it is held); with ``disturbed`` within
+        planned pivot M_a + k_rot φ within :data:`MOMENT_TOLERANCE` (the grasp as it is held); with
+        ``disturbed`` within
         [M_a, M_a + k_rot φ_credit] (a disturbance deflects the pivot further, within the measured
         travel, or lets it relax)."""
         if disturbed:
             return self.m_active, self.m_active + max(self.m_credit, self.m_passive)
-        return self.m_active + self.m_passive, self.m_active + self.m_passive
+        m = self.m_active + self.m_passive
+        slack = MOMENT_TOLERANCE * abs(m) + 1e-6  # the NLP's smoothed bodies against the exact ones
+        return m - slack, m + slack
 
     def normal_capacity(self, disturbed: bool = False) -> float:
         """Largest normal force [N]: a finger's at the planned (or credited) pivot, the torus

@@ -146,6 +146,7 @@ class GraspResult:
                     "zeta_mm": round(c.zeta_m / MM, 3),
                     "seating_mm": round(c.seating_m / MM, 3),
                     "robustness": round(c.robustness, 4),
+                    "load_factor": round(c.load_factor, 4),
                     "margin_n": round(self.force.margin_n, 4),
                     "margin_limited_by": self.force.limiting,
                     "runner_up": None
@@ -185,6 +186,7 @@ def _candidate_dict(c: Candidate) -> dict:
         d.update(
             objective=round(s.objective, 6),
             robustness=round(s.robustness, 4),
+            load_factor=round(s.load_factor, 4),
             toroid_deg=round(s.toroid_rad / DEG, 3),
             finger_pressure_kpa=round(s.finger_pressure_pa / KPA, 3),
             body_pressure_kpa=round(s.body_pressure_pa / KPA, 3),

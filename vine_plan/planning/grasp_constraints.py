@@ -9,7 +9,9 @@ Decision variables: tip position P_E (3), membrane offset ζ of the reference ma
 the finger set's toroid angle), finger pressure, body pressure, seating y_c (the object
 centre's height above the distal-plane centre, along the tip direction), the fingers'
 bending θ (below the free bending of the pressure when the object blocks them), where on
-the pleats the fingers touch, a robustness level t ∈ [0, 1], each finger's outward pivot φ
+the pleats the fingers touch, a geometric robustness level t ∈ [0, 1] (the enclosure margins),
+a load factor t_load ∈ [0, 20] (the object is held under (1 + t_load) times its weight: the
+NLP maximizes what the grasp holds), each finger's outward pivot φ
 about its base (0 up to the credited pivot; the finger's whole shape turns by it), and the
 contact forces that hold the object: at both fingers and, in an enclosure, at the torus ring.
 
@@ -22,7 +24,7 @@ fingertip grasp); friction cones with soft-patch torsion; the moment of each fin
 about its base equal to the active squeeze plus the pivot's stiffness times its deflection,
 k_rot φ (no passive moment without the pivot that pays for it); every contact force within
 the object's limit; torus forces only where the object touches the ring; and the object in
-equilibrium under (1 + t) times its weight, with the weight's direction in the finger frame
+equilibrium under (1 + t_load) times its weight, with the weight's direction in the finger frame
 from the mounting.
 
 An enclosure also needs the paper's enclosure geometry (fingertips beyond the object's
@@ -83,7 +85,9 @@ SDF_EPS = 1e-4
 MIN_GRASP_PRESSURE_PA = 10e3
 """Lowest finger pressure for a grasp [Pa]: the fingers are limp until inflated (paper,
 Stowable pleated fingers); assumption: 10 kPa inflates them to full diameter."""
-GEOM_VARS = ("px", "py", "pz", "zeta", "p_finger_kpa", "p_body_kpa", "seat", "bend", "fraction", "t")
+GEOM_VARS = ("px", "py", "pz", "zeta", "p_finger_kpa", "p_body_kpa", "seat", "bend", "fraction", "t", "t_load")
+LOAD_FACTOR_MAX = 20.0
+"""Largest load factor the NLP looks for: it holds the object under (1 + t_load) times its weight."""
 """The configuration variables (pressures in kPa, for scaling), in vector order."""
 FINGER_FORCE = ("N", "T", "S", "tau", "pivot")
 """Per finger: normal and two friction forces [N], torsion over the patch's lever τ/e [N], and
@@ -99,8 +103,9 @@ def variables(mode: str) -> VectorLayout:
     """The decision variables of a mode's NLP, by name, in vector order (all scalars)."""
     names = list(GEOM_VARS)
     names += [f"finger {f} {c}" for f, _, _ in FINGERS for c in FINGER_FORCE]
+    names += [f"finger {f} {c}+" for f, _, _ in FINGERS for c in FINGER_FORCE[:4]]  # the loaded case
     if mode == "enclosure":
-        names += [f"torus {j} {c}" for j in range(RING_SAMPLES) for c in TORUS_FORCE]
+        names += [f"torus {j} {c}{s}" for s in ("", "+") for j in range(RING_SAMPLES) for c in TORUS_FORCE]
     return VectorLayout((n, 1) for n in names)
 
 
@@ -137,6 +142,7 @@ def _contact_constraints(g: _Constraints, robot: RobotSpec, finger_set: str, mod
     h2 = fg.thickness_m / 2
     sdf_fn = _sdf_function()
     px, py, pz, zeta, yc, bend, frac, t = (v[k] for k in ("px", "py", "pz", "zeta", "seat", "bend", "fraction", "t"))
+    t_load = v["t_load"]
     pf, pb, load = d["pf"], d["pb"], d["load"]
     c, shape, weight, mu = q["center"], q["shape"], q["weight"], q["mu"]
 
@@ -173,12 +179,16 @@ def _contact_constraints(g: _Constraints, robot: RobotSpec, finger_set: str, mod
         if mode == "fingertip":  # an enclosure is seated on the ring (its height is fixed per object)
             g.add(f"object clear of the torus (ring {j * 360 // RING_SAMPLES} deg)", (d - rt - OFF_TORUS_M) * 100)
 
-    # The finger contacts, each finger at its own pivot: closing moment = squeeze + k_rot φ.
+    # The finger contacts, each finger at its own pivot. Two load cases on the same geometry, as the
+    # force SOCP judges them: the grasp as held (the weight alone; each closing moment exactly the
+    # squeeze plus k_rot φ) and loaded ((1 + t_load) times the weight; the pivot may deflect up to
+    # its credited pivot, the moment within [M_a, M_a + k_rot φ_credit]).
     m_a = active_moment(design, pf, bend)
     k_rot = pivot_stiffness(robot, design, pb, pf)
+    m_credit = k_rot * credited_pivot(robot, design)
     m_b = blocking_moment(design, pf)
     e = torsion_lever(robot.contact_patch_m)
-    contacts = []  # (point, force vector, torsion moment)
+    cases = {"held": ([], weight), "loaded": ([], (1.0 + t_load) * weight)}  # (point, force, torsion)
     tips = {}
     for tag, side, sx in FINGERS:
         phi = pivot[tag]
@@ -195,19 +205,26 @@ def _contact_constraints(g: _Constraints, robot: RobotSpec, finger_set: str, mod
         point = qf + d * n_in
         t1 = ca.vertcat(-n_in[1], n_in[0], 0.0) / ca.sqrt(n_in[0] ** 2 + n_in[1] ** 2 + 1e-12)
         t2 = ca.cross(n_in, t1)
-        fn, ft, fs, tau = (v[f"finger {tag} {k}"] for k in FINGER_FORCE[:4])
-        force = fn * n_in + ft * t1 + fs * t2
         arm = point - ca.vertcat(sx * bx, by, 0.0)
-        moment = sx * (arm[0] * force[1] - arm[1] * force[0])
+        lever = ca.norm_2(arm) + 1e-4
+        gate_f = gate(d - h2, 0.05) if side == "left" else 1.0
         m_p = k_rot * phi
-        cap = finger_normal_capacity(m_b, m_p, ca.norm_2(arm) + 1e-4)
-        if side == "left":
-            cap = cap * gate(d - h2, 0.05)
-        g.add(f"{side} finger moment (active squeeze + pivot stiffness x pivot)", (moment - m_a - m_p) * 10, 0.0, 0.0)
-        g.add(f"{side} finger normal force within capacity", cap - fn)
-        g.add(f"fragile object: {side} finger force", q["fmax"] - fn)
-        g.add(f"{side} finger friction cone", friction_margin(mu, fn, ft, fs, tau, eps=1e-6))
-        contacts.append((point, force, e * tau * n_in))
+        for case, suffix in (("held", ""), ("loaded", "+")):
+            fn, ft, fs, tau = (v[f"finger {tag} {k}{suffix}"] for k in FINGER_FORCE[:4])
+            force = fn * n_in + ft * t1 + fs * t2
+            moment = sx * (arm[0] * force[1] - arm[1] * force[0])
+            if case == "held":
+                cap = finger_normal_capacity(m_b, m_p, lever) * gate_f
+                g.add(f"{side} finger moment (squeeze + pivot stiffness x pivot)", (moment - m_a - m_p) * 10, 0.0, 0.0)
+            else:
+                cap = finger_normal_capacity(m_b, m_credit, lever) * gate_f
+                g.add(f"{side} finger moment, loaded (squeeze to squeeze + credited pivot)", (moment - m_a) * 10)
+                g.add(f"{side} finger moment, loaded (at most the credited pivot)", (m_a + m_credit - moment) * 10)
+            label = "" if case == "held" else ", loaded"
+            g.add(f"{side} finger normal force within capacity{label}", cap - fn)
+            g.add(f"fragile object: {side} finger force{label}", q["fmax"] - fn)
+            g.add(f"{side} finger friction cone{label}", friction_margin(mu, fn, ft, fs, tau, eps=1e-6))
+            cases[case][0].append((point, force, e * tau * n_in))
     if mode == "enclosure":
         cap_t = torus_capacity(robot, pb)
         for j, core in enumerate(ring):
@@ -218,18 +235,22 @@ def _contact_constraints(g: _Constraints, robot: RobotSpec, finger_set: str, mod
             t2 = ca.cross(n_in, t1)
             # a used fraction of the contact's capacity (zero where the object does not touch),
             # friction inside the square inscribed in the cone: bounds only, no degenerate kinks
-            used, b1, b2 = (v[f"torus {j} {k}"] for k in TORUS_FORCE)
-            fn = cap_t * q["ring_gate"][j] * used
-            g.add(f"fragile object: torus force (ring {j * 360 // RING_SAMPLES} deg)", q["fmax"] - fn)
-            f1, f2 = fn * mu / math.sqrt(2) * b1, fn * mu / math.sqrt(2) * b2
-            contacts.append((point, fn * n_in + f1 * t1 + f2 * t2, ca.DM.zeros(3)))
+            for case, suffix in (("held", ""), ("loaded", "+")):
+                used, b1, b2 = (v[f"torus {j} {k}{suffix}"] for k in TORUS_FORCE)
+                fn = cap_t * q["ring_gate"][j] * used
+                label = "" if case == "held" else ", loaded"
+                g.add(f"fragile object: torus force (ring {j * 360 // RING_SAMPLES} deg){label}", q["fmax"] - fn)
+                f1, f2 = fn * mu / math.sqrt(2) * b1, fn * mu / math.sqrt(2) * b2
+                cases[case][0].append((point, fn * n_in + f1 * t1 + f2 * t2, ca.DM.zeros(3)))
     com_pt = ca.vertcat(0.0, yc, 0.0) + q["com"]
-    total_f = sum((f for _, f, _ in contacts), (1.0 + t) * weight)
-    total_m = sum((ca.cross(p - com_pt, f) + tq for p, f, tq in contacts), ca.DM.zeros(3))
-    for i, axis in enumerate("xyw"):
-        g.add(f"object in equilibrium (force along {axis})", total_f[i] / load, 0.0, 0.0)
-    for i, axis in enumerate("xyw"):
-        g.add(f"object in equilibrium (moment about {axis})", total_m[i] / (load * 0.01), 0.0, 0.0)
+    for case, (contacts, applied) in cases.items():
+        total_f = sum((f for _, f, _ in contacts), applied)
+        total_m = sum((ca.cross(p - com_pt, f) + tq for p, f, tq in contacts), ca.DM.zeros(3))
+        label = "" if case == "held" else ", loaded"
+        for i, axis in enumerate("xyw"):
+            g.add(f"object in equilibrium (force along {axis}{label})", total_f[i] / load, 0.0, 0.0)
+        for i, axis in enumerate("xyw"):
+            g.add(f"object in equilibrium (moment about {axis}{label})", total_m[i] / (load * 0.01), 0.0, 0.0)
 
     if mode == "enclosure":
         half_w, top_w = q["widest_half"], q["widest_top"]
@@ -277,7 +298,7 @@ def _body_constraints(g: _Constraints, robot: RobotSpec, v: dict, q: dict, d: di
 
 
 def _objective(robot: RobotSpec, finger_set: str, v: dict, q: dict, d: dict):
-    """Robustness first, then low finger pressure (fragile objects, energy), short motion and
+    """Robustness and load factor first, then low finger pressure (fragile objects, energy), short motion and
     small forces. Body pressure raises the pivots' stiffness and the torus's capacity (paper
     Fig. 5F-G: pull-out force rises with body pressure at every tested pressure), so it is
     never penalised: a slight reward takes the highest the body allows (traction, range)."""
@@ -291,6 +312,7 @@ def _objective(robot: RobotSpec, finger_set: str, v: dict, q: dict, d: dict):
     forces = ca.vertcat(*[v[f"finger {f} {k}"] for f, _, _ in FINGERS for k in FINGER_FORCE[:4]])
     return (
         -10.0 * v["t"]
+        - 0.5 * v["t_load"]
         + 0.5 * (d["pf"] / pf_max) ** 2
         - 1.0 * d["pb"] / pb_max
         + 0.5 * motion / 0.1**2
@@ -317,6 +339,7 @@ def _variable_bounds(robot: RobotSpec, finger_set: str, mode: str) -> tuple[np.n
         "bend": 0.0,
         "fraction": 0.05 if mode == "enclosure" else 1.0,
         "t": 0.0,
+        "t_load": 0.0,
     }
     hi = {
         "px": big,
@@ -329,9 +352,14 @@ def _variable_bounds(robot: RobotSpec, finger_set: str, mode: str) -> tuple[np.n
         "bend": float(design.bending(pf_ch.max_pa)),
         "fraction": 1.0,
         "t": 1.0,
+        "t_load": LOAD_FACTOR_MAX,
     }
     force_range = {
         "N": (0.0, 100.0),
+        "N+": (0.0, 100.0),
+        "load+": (0.0, 1.0),
+        "b1+": (-1.0, 1.0),
+        "b2+": (-1.0, 1.0),
         "pivot": (0.0, credited_pivot(robot, design)),
         "load": (0.0, 1.0),
         "b1": (-1.0, 1.0),

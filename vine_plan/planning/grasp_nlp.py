@@ -54,7 +54,9 @@ class GraspSolution:
     objective: float = math.nan
     """Objective value (lower is better)."""
     robustness: float = 0.0
-    """Robustness level t reached, 0–1."""
+    """Geometric robustness level t reached (the enclosure margins), 0–1."""
+    load_factor: float = 0.0
+    """Load factor reached: the NLP holds (1 + load factor) times the weight."""
     tip_m: np.ndarray | None = None
     """Grasp tip position [m], shape (3,)."""
     zeta_m: float = math.nan
@@ -454,6 +456,7 @@ def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, refusal=_PRECHECK) -> Grasp
         reason="binding: " + ", ".join(active[:6]) + (" …" if len(active) > 6 else "") if active else "no binding",
         objective=float(sol["f"]),
         robustness=v["t"],
+        load_factor=v["t_load"],
         tip_m=np.array([v["px"], v["py"], v["pz"]]),
         zeta_m=v["zeta"],
         toroid_rad=float(tool_toroid_angle(nlp.robot, nlp.robot.tool(nlp.finger_set), v["zeta"])),

@@ -333,9 +333,12 @@ def initial_guesses(nlp: GraspProblem, prm: GraspParams, k: int = SEEDS) -> list
             "bend": bend,
             "fraction": frac,
             "t": 0.5,
+            "t_load": 0.5,
             # the fingers share the weight; the torus starts unloaded
             "finger R N": 0.5 * w + 0.1,
             "finger L N": 0.5 * w + 0.1,
+            "finger R N+": 0.75 * w + 0.1,
+            "finger L N+": 0.75 * w + 0.1,
         }
         seeds.append(nlp.variables.pack(seed, fill=0.0))
         if len(seeds) == k:
