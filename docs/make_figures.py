@@ -37,7 +37,7 @@ def jobs(out: Path, tmp: Path) -> dict[str, list[list[str]]]:
             ["log", "plot", str(log), "-o", str(out / "log.png")],
         ],
         "maps": [["maps", "--finger", "fingers_120", "-o", str(out / "maps.png")]],
-        "view_grasp": [grasp[:4], ["view", str(plan), "--screenshot", str(out / "view_grasp.png"), "--at", "13"]],
+        "view_grasp": [grasp[:4], ["view", str(plan), "--screenshot", str(out / "view_grasp.png"), "--at", "21"]],
         "view_task": [
             ["view", "problems/tasks/bracing.toml", "--screenshot", str(out / "view_task.png"), "--at", "40"]
         ],
