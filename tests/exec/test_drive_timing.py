@@ -132,7 +132,8 @@ def test_restart_after_a_power_cycle_continues_with_counts_of_the_membrane(robot
     """Stop mid-plan, restart with drives that report 0 (a power cycle): homing from the state file gives the
     counts of the membrane position, and the rest of the plan ends where the plan does."""
     state = tmp_path / "s.json"
-    first = run_plan(robot, grasp_plan, _opts(state=state, injections=[("operator-stop", 6.0)]))
+    first_end = grasp_plan.segments[0].t_start_s + grasp_plan.segments[0].duration_s
+    first = run_plan(robot, grasp_plan, _opts(state=state, injections=[("operator-stop", first_end + 1.0)]))
     assert first["status"] == "stopped_by_operator"
     saved = load_state(state, robot)
     s = run_plan(robot, grasp_plan, _opts(state=state, resume=True, power_cycled=True, confirm_home=False))
