@@ -95,7 +95,7 @@ def grid_search(nlp, prm, obj):
     from vine_plan.models.shapes import sdf
     from vine_plan.models.torus import zeta_for_toroid
     from vine_plan.planning.forces import check_contact_forces, disturbance_wrenches
-    from vine_plan.planning.grasp import contact_set, recheck_grasp
+    from vine_plan.planning.grasp_checks import contact_set, recheck_grasp
     from vine_plan.planning.grasp_nlp import GraspSolution, Status
     from vine_plan.planning.grasp_params import finger_geom
 

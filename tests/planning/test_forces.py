@@ -242,7 +242,8 @@ def test_the_direct_conic_form_agrees_with_the_cvxpy_statement(fingers, weight):
 def test_real_grasps_agree_with_the_cvxpy_statement_including_pull_out():
     """The contacts of planned grasps (Table S2 objects): margin and pull-out force as cvxpy has them."""
     from vine_plan.models.objects import load_object
-    from vine_plan.planning.grasp import contact_set, plan_grasp
+    from vine_plan.planning.grasp import plan_grasp
+    from vine_plan.planning.grasp_checks import contact_set
     from vine_plan.robot import default_robot
 
     robot = default_robot()

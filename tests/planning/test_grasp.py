@@ -14,7 +14,8 @@ from vine_plan.models.membrane import state_violations
 from vine_plan.models.objects import load_object
 from vine_plan.plan import MOTOR_RATE_HZ, load_plan
 from vine_plan.plan_check import limit_violations
-from vine_plan.planning.grasp import approach_rolls, plan_grasp, recheck_grasp
+from vine_plan.planning.grasp import approach_rolls, plan_grasp
+from vine_plan.planning.grasp_checks import recheck_grasp
 from vine_plan.robot import AXES, default_robot, parse_robot
 
 R = default_robot()
@@ -270,7 +271,7 @@ def test_pull_out_rises_with_body_pressure_and_enclosure_beats_fingertip():
     """Paper Fig. 5G: for a 100 mm cylinder held at 50 kPa finger pressure, the pull-out force
     rises with body pressure (5-40 kPa), enclosure above fingertip at every pressure."""
     from vine_plan.models.objects import parse_object
-    from vine_plan.planning.grasp import pull_out_force
+    from vine_plan.planning.grasp_checks import pull_out_force
 
     cyl = parse_object(
         {

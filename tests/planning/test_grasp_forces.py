@@ -129,7 +129,9 @@ def test_the_reported_fingers_are_the_deflected_ones(summaries):
             if phi > 1e-3:
                 pivoted += 1
                 free = finger_axis(fg, th, bend, len(pts) - 1)
-                assert np.max(np.linalg.norm(planar - free, axis=1)) > 1e-3
+                reach = np.max(np.linalg.norm(free - free[0], axis=1))
+                moved = np.max(np.linalg.norm(planar - free, axis=1))
+                assert moved == pytest.approx(2 * math.sin(phi / 2) * reach, rel=0.02, abs=2e-5)
     assert pivoted >= 1
 
 

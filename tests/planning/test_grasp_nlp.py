@@ -9,7 +9,7 @@ from vine_plan.models.contact import RING_SAMPLES, torsion_lever
 from vine_plan.models.grasp import torsional_capacity
 from vine_plan.models.kinematics import TipState
 from vine_plan.models.objects import load_object
-from vine_plan.planning.grasp import recheck_grasp
+from vine_plan.planning.grasp_checks import recheck_grasp
 from vine_plan.planning.grasp_constraints import FINGER_FORCE, GEOM_VARS, TORUS_FORCE, variables
 from vine_plan.planning.grasp_nlp import FEAS_TOL, Status, grasp_nlp, solve_grasp_nlp
 from vine_plan.planning.grasp_params import PARAMS, GraspParams
@@ -37,9 +37,11 @@ def test_build_names_every_variable_and_parameter_from_one_table(mode):
     nlp = grasp_nlp(R, "fingers_120", mode)
     names = nlp.x_names
     assert names[: len(GEOM_VARS)] == GEOM_VARS
-    assert [n for n in names if n.startswith("finger ")] == [f"finger {f} {c}" for f in "RL" for c in FINGER_FORCE]
+    held = [f"finger {f} {c}" for f in "RL" for c in FINGER_FORCE]
+    loaded = [f"finger {f} {c}+" for f in "RL" for c in FINGER_FORCE[:4]]  # the loaded case: no pivot of its own
+    assert [n for n in names if n.startswith("finger ")] == held + loaded
     torus = [n for n in names if n.startswith("torus ")]
-    assert len(torus) == (RING_SAMPLES * len(TORUS_FORCE) if mode == "enclosure" else 0)
+    assert len(torus) == (2 * RING_SAMPLES * len(TORUS_FORCE) if mode == "enclosure" else 0)
     assert nlp.variables is variables(mode) and names == nlp.variables.element_names()
     assert nlp.solver.size1_in(0) == len(names) == nlp.lbx.size == nlp.ubx.size
     assert nlp.params is PARAMS and nlp.solver.size1_in(1) == PARAMS.size

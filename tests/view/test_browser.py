@@ -4,11 +4,13 @@ Skipped only where no Chromium can be found (CI installs Debian's; with
 ``VINE_PLAN_REQUIRE_BROWSER=1``, as in ``.ci/run``, a missing browser fails instead).
 """
 
+import json
 import os
 import subprocess
 import sys
 import time
 import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -41,20 +43,24 @@ def served(robot, plan_file):
         viewer.stop()
 
 
-def test_the_page_loads_the_robot_its_tools_and_the_object(served):
+def test_the_page_loads_the_robot_its_tools_and_the_object(served, plan_file):
     from vine_plan.view.server import nonblank
 
     viewer, client = served
-    viewer.slider.value = 14.0  # fingers on the torus, on the strawberry
+    plan = json.loads(Path(plan_file).read_text())
+    carry = next(s for s in plan["segments"] if s["kind"] == "carry")
+    t = carry["t_start_s"] + 0.5  # fingers inflated on the torus, on the strawberry
+    fingers = f"/robot/tools/{plan['summary']['finger_set']}"
+    viewer.slider.value = t
     time.sleep(0.5)
-    assert viewer.t_s == pytest.approx(14.0)
-    for name in ("/robot/body", "/robot/torus", "/robot/tail", "/robot/wall_spans", "/robot/tools/fingers_120",
+    assert viewer.t_s == pytest.approx(t)
+    for name in ("/robot/body", "/robot/torus", "/robot/tail", "/robot/wall_spans", fingers,
                  "/robot/tools/camera_1/body", "/base/roller_w1", "/things/object"):  # fmt: skip
         assert name in viewer.handles, name
     img = viewer.render(client, 1000, 700)
     assert nonblank(img) > 0.05  # not a blank page
     # each of these is really drawn in the browser: hiding it changes the picture
-    for name in ("/robot/body", "/things/object", "/robot/tools/fingers_120"):
+    for name in ("/robot/body", "/things/object", fingers):
         viewer.handles[name].visible = False
         hidden = viewer.render(client, 1000, 700)
         viewer.handles[name].visible = True

@@ -271,8 +271,6 @@ def grasp(args) -> Result:
     start = TipState.home(robot)
     if args.from_tip_mm is not None:
         start = TipState(validate_tip(np.array(args.from_tip_mm) * MM, "--from-tip-mm"), start.zeta_m)
-    if args.min_margin_n is not None and args.min_margin_n < 0:
-        raise InvalidInputError(f"--min-margin-n = {args.min_margin_n:g}: must be >= 0 N")
     result = plan_grasp(
         robot, obj, start, prefer=args.prefer, min_margin_n=args.min_margin_n, prechecks=not args.no_prechecks
     )

@@ -39,6 +39,14 @@ def positive(text: str) -> float:
     return v
 
 
+def nonnegative(text: str) -> float:
+    """A finite number >= 0 (argparse type)."""
+    v = finite(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
+    return v
+
+
 def count(lo: int, hi: int):
     """An integer argument within [lo, hi]."""
 
@@ -133,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     gr.add_argument(
         "--min-margin-n",
-        type=finite,
+        type=nonnegative,
         default=None,
         help="with --prefer time: the least margin a grasp must hold [N] (default: half the object's weight)",
     )

@@ -204,7 +204,7 @@ def _cross_section(ax, robot, result) -> None:
     true section and the contact forces that hold it."""
     from vine_plan.models.contact import finger_axis
     from vine_plan.models.shapes import sdf
-    from vine_plan.planning.grasp import contact_set, grasp_geometry
+    from vine_plan.planning.grasp_checks import contact_set, grasp_geometry
     from vine_plan.planning.grasp_params import finger_geom
 
     ch, obj, force = result.chosen.solution, result.chosen.obj, result.force
