@@ -332,8 +332,8 @@ def _at(roll_rad: float) -> str:
     return f" at roll {math.degrees(roll_rad):.0f} deg" if roll_rad else ""
 
 
-RESOLVE_ROUNDS = 4
-"""Further IPOPT runs (of ``max_iter`` each) that continue a start which stopped at the iteration
+RESOLVE_ROUNDS = 1
+"""Further IPOPT runs (of ``max_iter`` each) that continue the least violated start stopped at the iteration
 limit, from where it stopped: an iteration limit is never a verdict."""
 CONVERGED_INFEASIBLE = ("Infeasible_Problem_Detected",)
 """IPOPT's own infeasibility detection: its restoration phase converged to a point of locally
