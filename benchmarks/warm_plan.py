@@ -13,22 +13,13 @@ import statistics
 import time
 from pathlib import Path
 
+from startup import TABLE_S2  # the same objects as the start-up benchmark (this folder)
+
 from vine_plan.models.objects import load_object, parse_object
 from vine_plan.planning.grasp import plan_grasp
 from vine_plan.robot import default_robot
 
 ROOT = Path(__file__).resolve().parent.parent
-TABLE_S2 = (
-    "strawberry",
-    "plastic_screw",
-    "ball",
-    "rectangular_object",
-    "domino_box",
-    "ceramic_mug",
-    "blue_mug",
-    "cylindrical_object",
-    "screwdriver",
-)
 
 
 def main() -> None:
