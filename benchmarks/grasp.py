@@ -39,12 +39,11 @@ def slsqp(nlp, prm, x0):
     """Scipy SLSQP on the same objective and constraints, finite-difference gradients."""
     from scipy.optimize import minimize
 
-    fexpr = nlp.solver.get_function("nlp_f")
     pv = prm.vector
     lbg, ubg = nlp.lbg, nlp.ubg
 
     def f(xv):
-        return float(fexpr(xv, pv)[0])
+        return nlp.objective(xv, pv)
 
     def g(xv):
         return np.asarray(nlp.g_fn(xv, pv)).ravel()

@@ -89,24 +89,16 @@ def measure(objects, shift_m: float) -> dict:
                 )
             prm = GraspParams(robot, s.finger_set, c.obj, TipState.home(robot), s.roll_rad)
             lbx, ubx = bounds(nlp, prm)
-            common = {"p": prm.vector, "lbx": lbx, "ubx": ubx, "lbg": nlp.lbg, "ubg": nlp.ubg}
-            sol, it_o, ms_o, ok_o = _run(nlp.solver, x0=s.stats["x"], **common)
+            common = nlp.solver_args(s.stats["x"], prm.vector, lbx, ubx)
+            sol, it_o, ms_o, ok_o = _run(nlp.solver, **common)
             ws = warm_solvers[key]
-            _, it_pd, ms_pd, ok_pd = _run(ws, x0=sol["x"], lam_x0=sol["lam_x"], lam_g0=sol["lam_g"], **common)
+            common["x0"] = sol["x"]
+            _, it_pd, ms_pd, ok_pd = _run(ws, lam_x0=sol["lam_x"], lam_g0=sol["lam_g"], **common)
             prm2 = GraspParams(robot, s.finger_set, moved.rolled(s.roll_rad), TipState.home(robot), s.roll_rad)
             lb2, ub2 = bounds(nlp, prm2)
-            x0 = np.clip(np.asarray(sol["x"]).ravel(), lb2, ub2)
-            _, it_n, ms_n, ok_n = _run(
-                ws,
-                x0=x0,
-                lam_x0=sol["lam_x"],
-                lam_g0=sol["lam_g"],
-                p=prm2.vector,
-                lbx=lb2,
-                ubx=ub2,
-                lbg=nlp.lbg,
-                ubg=nlp.ubg,
-            )
+            n = nlp.lbx.size
+            moved_args = nlp.solver_args(np.asarray(sol["x"]).ravel()[:n], prm2.vector, lb2, ub2)
+            _, it_n, ms_n, ok_n = _run(ws, lam_x0=sol["lam_x"], lam_g0=sol["lam_g"], **moved_args)
             rows.append(
                 {
                     "object": name,

@@ -2,11 +2,13 @@
 
 import itertools
 import json
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tests.lazy import LazyMap
 from vine_plan.cli import main
 from vine_plan.errors import InvalidInputError
 from vine_plan.models.kinematics import TipState, encoder_counts, travel_to_counts
@@ -20,7 +22,10 @@ from vine_plan.robot import AXES, default_robot, parse_robot
 
 R = default_robot()
 PROBLEMS = sorted(Path("problems/grasp").glob("*.toml"))
-RESULTS = {p.stem: plan_grasp(R, load_object(p), all_candidates=True) for p in PROBLEMS}  # every candidate decided
+RESULTS = LazyMap(  # every candidate decided, planned when a test first reads it
+    (p.stem for p in PROBLEMS),
+    lambda name: plan_grasp(R, load_object(f"problems/grasp/{name}.toml"), all_candidates=True),
+)
 
 
 def _cand(res, finger_set, mode):
@@ -122,7 +127,7 @@ def test_a_candidate_the_nlp_accepts_is_not_refused_by_the_force_check():
                 assert c.force.holds_weight, (name, c.solution.finger_set, c.solution.mode, c.reason)
 
 
-FEASIBLE = [n for n, r in RESULTS.items() if r.feasible]
+FEASIBLE = [p.stem for p in PROBLEMS if tomllib.loads(p.read_text())["expected"].get("feasible")]  # as the paper found
 
 
 @pytest.mark.parametrize("name", FEASIBLE)

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.lazy import LazyMap
 from vine_plan.models.objects import load_object, parse_object
 from vine_plan.planning.grasp import plan_grasp
 from vine_plan.robot import default_robot
@@ -44,8 +45,20 @@ def _extra(name, d):
 OBJECTS = [load_object(p) for p in sorted(Path("problems/grasp").glob("*.toml"))] + [
     _extra(k, v) for k, v in EXTRA.items()
 ]
-SUMMARIES = {o.name: plan_grasp(R, o).summary() for o in OBJECTS}
-FEASIBLE = [n for n, s in SUMMARIES.items() if s["feasible"]]
+SUMMARIES = LazyMap((o.name for o in OBJECTS), lambda name: plan_grasp(R, _object(name)).summary())
+NAMES = [o.name for o in OBJECTS]
+
+
+def _object(name):
+    return next(o for o in OBJECTS if o.name == name)
+
+
+def _grasped(name) -> dict:
+    """The object's plan summary; an object without a grasp has nothing to check here."""
+    s = SUMMARIES[name]
+    if not s["feasible"]:
+        pytest.skip(f"{name}: no grasp to check")
+    return s
 
 
 def _box_frame(axis):
@@ -96,13 +109,14 @@ def _segment_distance(a, b):
 
 def test_enough_feasible_plans_to_check():
     """The check covers the paper's retained objects and the new ones."""
-    assert {"strawberry", "plastic_screw", "rectangular_object", "blue_mug", "box_across"} <= set(FEASIBLE)
+    feasible = {n for n, s in SUMMARIES.items() if s["feasible"]}
+    assert {"strawberry", "plastic_screw", "rectangular_object", "blue_mug", "box_across"} <= feasible
 
 
-@pytest.mark.parametrize("name", FEASIBLE)
+@pytest.mark.parametrize("name", NAMES)
 def test_fingers_stay_outside_object_torus_and_each_other(name):
     """Fingers thickened by half their thickness overlap nothing beyond the tolerance."""
-    s = SUMMARIES[name]
+    s = _grasped(name)
     geo = s["geometry"]
     fingers = geo["fingers"]
     assert len(fingers) == 2 and all(len(f["points_mm"]) >= 16 for f in fingers)
@@ -115,13 +129,13 @@ def test_fingers_stay_outside_object_torus_and_each_other(name):
     assert _segment_distance(a["points_mm"], b["points_mm"]) >= a["thickness_mm"] - TOL_MM
 
 
-@pytest.mark.parametrize("name", FEASIBLE)
+@pytest.mark.parametrize("name", NAMES)
 def test_contacts_lie_on_the_object_and_hold_the_weight(name):
     """Contacts are on the object's surface; forces balance the weight and its moment inside
     the friction cones; the finger contacts touch their finger."""
-    s = SUMMARIES[name]
+    s = _grasped(name)
     geo = s["geometry"]
-    obj = next(o for o in OBJECTS if o.name == name)
+    obj = _object(name)
     contacts = s["contacts"]
     assert contacts
     pts = np.array([c["point_mm"] for c in contacts])

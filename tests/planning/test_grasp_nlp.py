@@ -10,8 +10,8 @@ from vine_plan.models.grasp import torsional_capacity
 from vine_plan.models.kinematics import TipState
 from vine_plan.models.objects import load_object
 from vine_plan.planning.grasp_checks import recheck_grasp
-from vine_plan.planning.grasp_constraints import FINGER_FORCE, GEOM_VARS, TORUS_FORCE, variables
-from vine_plan.planning.grasp_nlp import FEAS_TOL, Status, grasp_nlp, solve_grasp_nlp
+from vine_plan.planning.grasp_constraints import FINGER_FORCE, GEOM_VARS, MODES, TORUS_FORCE, variables
+from vine_plan.planning.grasp_nlp import CONVERGED, FEAS_TOL, Status, grasp_nlp, solve_grasp_nlp
 from vine_plan.planning.grasp_params import PARAMS, GraspParams
 from vine_plan.planning.grasp_seed import bounds, initial_guesses
 from vine_plan.planning.vector_layout import VectorLayout
@@ -43,8 +43,9 @@ def test_build_names_every_variable_and_parameter_from_one_table(mode):
     torus = [n for n in names if n.startswith("torus ")]
     assert len(torus) == (2 * RING_SAMPLES * len(TORUS_FORCE) if mode == "enclosure" else 0)
     assert nlp.variables is variables(mode) and names == nlp.variables.element_names()
-    assert nlp.solver.size1_in(0) == len(names) == nlp.lbx.size == nlp.ubx.size
-    assert nlp.params is PARAMS and nlp.solver.size1_in(1) == PARAMS.size
+    # the solver's vectors carry two elastic slacks per constraint row and the two weights
+    assert nlp.solver.size1_in(0) == len(names) + 2 * len(nlp.labels) and len(names) == nlp.lbx.size == nlp.ubx.size
+    assert nlp.params is PARAMS and nlp.solver.size1_in(1) == PARAMS.size + 2
     sizes = dict(PARAMS.blocks)
     assert sizes["center"] == 3 and sizes["shape"] == 14 and sizes["ring_gate"] == RING_SAMPLES
     assert PARAMS.size == sum(sizes.values())
@@ -134,3 +135,39 @@ def test_nlp_torsional_capacity_is_the_model_function(strawberry_fingertip):
         lo, hi = (mid, hi) if margin(mid) >= 0 else (lo, mid)
     # the NLP smooths the cone's norm by 1e-6 N², which moves its edge by ~1e-6 relative
     assert lo == pytest.approx(torsional_capacity(STRAWBERRY.friction, R.contact_patch_m, normal), rel=1e-5)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_the_elastic_problem_is_zero_at_a_grasp(mode):
+    """The least-violation problem of the same solver, started at the grasp NLP's own answer,
+    stays there: the total violation of a feasible point is zero."""
+    nlp = grasp_nlp(R, "fingers_120", mode)
+    prm = GraspParams(R, "fingers_120", STRAWBERRY, HOME)
+    lbx, ubx = bounds(nlp, prm)
+    sol = solve_grasp_nlp(nlp, prm)
+    assert sol.feasible
+    out, st = nlp.solve(sol.stats["x"], prm.vector, lbx, ubx, elastic=True)
+    assert st["success"] and out["f"] < 1e-5
+
+
+def test_the_elastic_problem_converges_above_zero_where_no_grasp_is():
+    """The domino box (paper Table S2) at the 120 mm fingertips: the grasp NLP stops at its
+    iteration limit, the least-violation problem converges from every seed to the same positive
+    total, which is the sum of the rows' violations at its point; the candidate is infeasible
+    on that basis."""
+    nlp = grasp_nlp(R, "fingers_120", "fingertip")
+    prm = GraspParams(R, "fingers_120", load_object(Path("problems/grasp/domino_box.toml")), HOME)
+    lbx, ubx = bounds(nlp, prm)
+    totals = []
+    for x0 in initial_guesses(nlp, prm):
+        out, st = nlp.solve(x0, prm.vector, lbx, ubx, elastic=True)
+        assert st["return_status"] in CONVERGED
+        g = np.asarray(nlp.g_fn(out["x"], prm.vector)).ravel()
+        total = float(np.sum(np.maximum(nlp.lbg - g, 0) + np.maximum(g - nlp.ubg, 0)))
+        assert out["f"] == pytest.approx(total, rel=1e-3, abs=1e-6)
+        totals.append(out["f"])
+    assert min(totals) > 0.1 and max(totals) == pytest.approx(min(totals), rel=1e-3)
+    sol = solve_grasp_nlp(nlp, prm)
+    assert sol.status is Status.INFEASIBLE and sol.basis == "converged"
+    assert sol.stats["phases"][0][:2] == ("grasp", "Maximum_Iterations_Exceeded")
+    assert sol.min_violation == pytest.approx(min(totals), rel=1e-3)

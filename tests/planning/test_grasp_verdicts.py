@@ -5,13 +5,13 @@ the NLP would find."""
 import json
 import math
 
-import numpy as np
 import pytest
 
 from vine_plan.cli import main
 from vine_plan.models.objects import load_object, parse_object
 from vine_plan.planning.grasp import MARGIN_TIE, plan_grasp
-from vine_plan.planning.grasp_nlp import CONVERGED_INFEASIBLE, Status
+from vine_plan.planning.grasp_nlp import CONVERGED, CONVERGED_INFEASIBLE, Status
+from vine_plan.problems.family import random_objects
 from vine_plan.robot import default_robot
 
 ROBOT = default_robot()
@@ -33,10 +33,29 @@ def test_no_infeasible_verdict_comes_from_an_iteration_limit(results):
                 assert s.basis in ("precheck", "converged"), (name, c.reason)
                 if s.basis == "precheck":
                     assert s.condition and s.status is Status.PRECHECK_FAILED
-                else:
-                    assert s.stats["return_status"] in CONVERGED_INFEASIBLE and s.min_violation > 0
-            if s.stats.get("return_status") == "Maximum_Iterations_Exceeded" and not s.feasible:
-                assert c.verdict == "undecided", (name, c.reason)
+                else:  # a converged least-violation run above zero, or IPOPT's own detection
+                    phases = s.stats["phases"]
+                    assert any(k == "elastic" and r in CONVERGED for k, r, _ in phases) or any(
+                        k == "grasp" and r in CONVERGED_INFEASIBLE for k, r, _ in phases
+                    ), (name, phases)
+                    assert s.min_violation > 0
+            if s.status is Status.UNDECIDED:  # nothing converged: no run ended in a verdict
+                assert not any(r in CONVERGED + CONVERGED_INFEASIBLE for _, r, _ in s.stats["phases"]), (name, c.reason)
+
+
+def test_a_stopped_grasp_problem_is_decided_by_the_least_violation_problem(results):
+    """Where the grasp NLP stops at its iteration limit, the candidate is not left there: the
+    least-violation problem runs, and the candidate ends feasible or with a converged verdict."""
+    stopped = [
+        (name, c)
+        for name, res in results.items()
+        for c in res.candidates
+        if c.solution.stats.get("phases") and c.solution.stats["phases"][0][1] == "Maximum_Iterations_Exceeded"
+    ]
+    assert stopped, "no candidate stopped at the iteration limit: the test has nothing to check"
+    for name, c in stopped:
+        assert c.solution.stats["phases"][1][0] == "elastic", name
+        assert c.verdict in ("feasible", "infeasible"), (name, c.reason)
 
 
 def test_the_chosen_grasp_holds_within_ten_percent_of_the_strongest(results):
@@ -78,34 +97,11 @@ def test_an_object_out_of_reach_is_refused_by_the_reach_precheck():
     assert all(c.solution.condition == "reach" and c.solution.stats["iterations"] == 0 for c in res.candidates)
 
 
-def _family(seed, n):
-    rng = np.random.default_rng(seed)
-    for i in range(n):
-        shape = ("sphere", "cylinder", "box")[i % 3]
-        d = {
-            "shape": shape,
-            "mass_g": float(rng.uniform(5, 1000)),
-            "friction": float(rng.uniform(0.1, 1.0)),
-            "position_mm": [float(rng.uniform(-80, 80)), float(rng.uniform(-80, 80)), float(rng.uniform(450, 750))],
-        }
-        size = float(rng.uniform(5, 300))
-        if shape == "sphere":
-            d["diameter_mm"] = size
-        elif shape == "cylinder":
-            d.update(diameter_mm=size, length_mm=float(rng.uniform(20, 300)), axis=[1, 0, 0])
-        else:
-            d.update(size_mm=[size, float(rng.uniform(5, 300)), float(rng.uniform(5, 300))], axis=[0, 0, 1])
-        try:
-            yield parse_object(d, f"random {i}")
-        except Exception:  # noqa: BLE001 - an object the robot's body would contain is skipped
-            continue
-
-
 def test_no_precheck_refuses_a_grasp_the_nlp_would_find():
     """Over a seeded random family, every candidate a precheck refuses stays without a grasp when
     the prechecks are turned off (the conditions are necessary ones)."""
     refused = 0
-    for obj in _family(23, 5):
+    for obj in random_objects(23, 5):
         try:
             with_pc = plan_grasp(ROBOT, obj)
         except Exception:  # noqa: BLE001 - inside the robot: bad input, not a precheck

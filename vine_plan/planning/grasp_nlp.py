@@ -4,8 +4,10 @@ One problem per (robot, finger set, grasp mode), written out by
 :func:`~vine_plan.planning.grasp_constraints.formulate_grasp`, built once with the object
 as parameters (:func:`build_grasp_nlp`, cached by :func:`grasp_nlp`) and solved per object
 (:func:`solve_grasp_nlp`): the precheck may refuse the object with a reason first, then
-IPOPT starts from the coarse maps' seeds (:mod:`vine_plan.planning.grasp_seed`) until one
-converges, and the answer is a :class:`GraspSolution` whose status says how it ended.
+IPOPT starts from the best of the coarse maps' seeds (:mod:`vine_plan.planning.grasp_seed`);
+where it stops without a grasp, the least violation of the same constraints is minimized
+(the elastic problem of the same solver), and the answer is a :class:`GraspSolution` whose
+status says how it ended.
 """
 
 from __future__ import annotations
@@ -138,8 +140,66 @@ class GraspNLP:
 
     @property
     def solver(self):
-        """The CasADi IPOPT solver: (x0, p, lbx, ubx, lbg, ubg) -> x, f, g."""
+        """The CasADi IPOPT solver of both problems, on the vectors extended by the elastic slacks
+        and the two weights (use :meth:`solve`)."""
         return self._function(0)
+
+    def solve(self, x0, p, lbx, ubx, elastic: bool = False, lam=None) -> tuple[dict, dict]:
+        """One IPOPT run from ``x0`` (clipped into the bounds), on the object's parameters ``p``:
+        the grasp problem, or with ``elastic`` the least total violation Σ(s⁻ + s⁺) of its
+        constraints g + s⁻ − s⁺ ∈ [lbg, ubg] over the same variables and bounds (a problem
+        that always has a solution: where it converges above zero, no grasp is near). ``lam``:
+        the multipliers ``(lam_x, lam_g)`` of an earlier run of the same problem to continue.
+        The answer's ``x`` and ``lam_x`` are in :attr:`variables`' layout, its ``f`` the
+        problem's own objective value (the total violation when elastic), ``slack`` the slacks;
+        and IPOPT's statistics."""
+        n, m = self.lbx.size, self.lbg.size
+        args = self.solver_args(x0, p, lbx, ubx, elastic)
+        if lam is not None:
+            args["lam_x0"] = np.concatenate([np.asarray(lam[0], float).ravel()[:n], np.zeros(2 * m)])
+            args["lam_g0"] = lam[1]
+        out = self.solver(**args)
+        xa = np.asarray(out["x"]).ravel()
+        answer = {
+            "x": xa[:n],
+            "f": float(out["f"]),
+            "slack": xa[n:],
+            "lam_x": np.asarray(out["lam_x"]).ravel()[:n],
+            "lam_g": np.asarray(out["lam_g"]).ravel(),
+        }
+        return answer, self.solver.stats()
+
+    def solver_args(self, x0, p, lbx, ubx, elastic: bool = False) -> dict:
+        """The raw :attr:`solver`'s arguments for a run of the grasp problem (or with ``elastic``
+        the least-violation problem) from ``x0`` on the parameters ``p`` and the variables'
+        bounds, all in :attr:`variables`' layout: the vectors extended by the slacks (held at
+        zero, or free on every side a row has a bound, starting at its violation) and the weights."""
+        m = self.lbg.size
+        x0 = np.clip(np.asarray(x0, float).ravel(), lbx, ubx)
+        zero = np.zeros(m)
+        if elastic:
+            g0 = np.asarray(self.g_fn(x0, p)).ravel()
+            s0 = np.concatenate([np.maximum(self.lbg - g0, 0.0), np.maximum(g0 - self.ubg, 0.0)])
+            free = np.concatenate([np.isfinite(self.lbg), np.isfinite(self.ubg)])  # a side without a bound has no slack
+            s_up = np.where(free, np.inf, 0.0)
+            weights = (0.0, 1.0)
+        else:
+            s0 = s_up = np.concatenate([zero, zero])
+            weights = (1.0, 0.0)
+        return {
+            "x0": np.concatenate([x0, s0]),
+            "p": np.concatenate([np.asarray(p, float).ravel(), weights]),
+            "lbx": np.concatenate([lbx, zero, zero]),
+            "ubx": np.concatenate([ubx, s_up]),
+            "lbg": self.lbg,
+            "ubg": self.ubg,
+        }
+
+    def objective(self, x, p) -> float:
+        """The grasp problem's objective at ``x`` (:attr:`variables`' layout)."""
+        m = self.lbg.size
+        xa = np.concatenate([np.asarray(x, float).ravel(), np.zeros(2 * m)])
+        return float(self.solver.get_function("nlp_f")(xa, np.concatenate([np.asarray(p, float).ravel(), (1.0, 0.0)])))
 
     @property
     def g_fn(self):
@@ -185,7 +245,16 @@ def build_grasp_nlp(robot: RobotSpec, finger_set: str, mode: str, ipopt: dict | 
     gexpr = ca.cse(ca.vertcat(*[ex for _, ex, _, _ in rows]))  # the models share many subexpressions
     opts = dict(IPOPT_OPTIONS)
     opts.update({f"ipopt.{k}": val for k, val in (ipopt or {}).items()})
-    nlp = {"x": form.x, "p": form.p, "f": form.objective, "g": gexpr}
+    # one solver for both problems (see GraspNLP.solve): every row has an elastic slack below and
+    # above, held at zero (IPOPT removes fixed variables) unless the violation is minimized
+    m = len(rows)
+    s_lo, s_hi, w = ca.SX.sym("s_lo", m), ca.SX.sym("s_hi", m), ca.SX.sym("w", 2)
+    nlp = {
+        "x": ca.vertcat(form.x, s_lo, s_hi),
+        "p": ca.vertcat(form.p, w),
+        "f": w[0] * form.objective + w[1] * (ca.sum1(s_lo) + ca.sum1(s_hi)),
+        "g": gexpr + s_lo - s_hi,
+    }
     solver = ca.nlpsol(f"grasp_{finger_set}_{mode}", "ipopt", nlp, opts)
     return GraspNLP(
         robot=robot,
@@ -332,9 +401,10 @@ def _at(roll_rad: float) -> str:
     return f" at roll {math.degrees(roll_rad):.0f} deg" if roll_rad else ""
 
 
-RESOLVE_ROUNDS = 1
-"""Further IPOPT runs (of ``max_iter`` each) that continue the least violated start stopped at the iteration
-limit, from where it stopped: an iteration limit is never a verdict."""
+ELASTIC_STARTS = 2
+"""Seeds the least-violation problem starts from, in turn, while none reaches a grasp."""
+CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+"""IPOPT's return statuses of a converged run."""
 CONVERGED_INFEASIBLE = ("Infeasible_Problem_Detected",)
 """IPOPT's own infeasibility detection: its restoration phase converged to a point of locally
 least constraint violation that is not feasible."""
@@ -344,10 +414,13 @@ def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, refusal=_PRECHECK) -> Grasp
     """Solve for one object; a failure is a value with its reason, never an exception.
 
     ``refusal``: the precheck's answer when the caller already has it (None: the candidate goes
-    to the NLP unchecked, as with ``--no-prechecks``). The answer's status is a verdict:
+    to the NLP unchecked, as with ``--no-prechecks``). The grasp problem starts from the best
+    seed; where it stops without a grasp (IPOPT's iteration limit, or its own local
+    infeasibility detection), the least total violation of the constraints is minimized from
+    the seeds in turn (:meth:`GraspNLP.solve`, ``elastic``): at zero, the grasp problem goes on
+    from that point; converged above zero, that violation is the verdict. The answer's status:
     OPTIMAL (a grasp), INFEASIBLE with a basis (``precheck`` naming its condition, or
-    ``converged``: IPOPT's infeasibility detection, with the least violation it reached), or
-    UNDECIDED (every start, continued past the iteration limit, still open)."""
+    ``converged`` with the least violation reached), or UNDECIDED (nothing converged)."""
     t0 = time.perf_counter()
     refusal = precheck(nlp, prm) if refusal is _PRECHECK else refusal
     common = {"finger_set": nlp.finger_set, "mode": nlp.mode, "roll_rad": prm.roll_rad}
@@ -367,52 +440,53 @@ def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, refusal=_PRECHECK) -> Grasp
             **common,
         )
     lbx, ubx = bounds(nlp, prm)
+    pv = prm.vector
+    phases: list[tuple[str, str, int]] = []
 
-    def run(x0, lam=None):
-        kw = {} if lam is None else {"lam_x0": lam[0], "lam_g0": lam[1]}
-        out = nlp.solver(x0=np.clip(x0, lbx, ubx), p=prm.vector, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg, **kw)
-        return out, nlp.solver.stats()
+    def run(x0, elastic=False):
+        out, st = nlp.solve(x0, pv, lbx, ubx, elastic=elastic)
+        phases.append(("elastic" if elastic else "grasp", st.get("return_status", ""), int(st.get("iter_count", 0))))
+        return out, st
 
     def violation(x):
-        g = np.asarray(nlp.g_fn(x, prm.vector)).ravel()
+        g = np.asarray(nlp.g_fn(x, pv)).ravel()
         return g, np.maximum(nlp.lbg - g, 0) + np.maximum(g - nlp.ubg, 0)
 
-    starts, iterations, ends = 0, 0, []
-    sol = st = None
-    for x0 in initial_guesses(nlp, prm):
-        starts += 1
-        sol, st = run(x0)
-        iterations += int(st.get("iter_count", 0))
-        ends.append((sol, st))
-        if st.get("success", False):
+    seeds = initial_guesses(nlp, prm)
+    sol, st = run(seeds[0])
+    least = None  # the converged least-violation answer, when no grasp was reached
+    if not st.get("success", False) and violation(sol["x"])[1].max(initial=0) > FEAS_TOL:
+        for x0 in seeds[:ELASTIC_STARTS]:
+            el, est = run(x0, elastic=True)
+            if est.get("return_status") not in CONVERGED:
+                continue
+            if violation(el["x"])[1].max(initial=0) > FEAS_TOL:
+                if least is None or el["f"] < least["f"]:
+                    least = el
+                continue
+            least = None  # a feasible point: the grasp problem goes on from it
+            more, mst = run(el["x"])
+            if mst.get("success", False) or violation(more["x"])[1].max(initial=0) <= FEAS_TOL:
+                sol, st = more, mst
+            else:  # the feasible point itself is the answer (optimality not proven)
+                el["f"] = nlp.objective(el["x"], pv)
+                sol, st = el, {**mst, "success": False, "return_status": "feasible point of the elastic problem"}
             break
-    if not st.get("success", False) and not any(e[1].get("return_status") in CONVERGED_INFEASIBLE for e in ends):
-        # every start stopped without a verdict: continue the least violated one where it stopped
-        sol, st = min(ends, key=lambda e: float(violation(np.asarray(e[0]["x"]).ravel())[1].max(initial=0)))
-        for _ in range(RESOLVE_ROUNDS):
-            if st.get("return_status") != "Maximum_Iterations_Exceeded":
-                break
-            sol, st = run(np.asarray(sol["x"]).ravel(), (np.asarray(sol["lam_x"]), np.asarray(sol["lam_g"])))
-            iterations += int(st.get("iter_count", 0))
-            ends.append((sol, st))
-    if not st.get("success", False):
-        converged = [e for e in ends if e[1].get("return_status") in CONVERGED_INFEASIBLE]
-        if converged:
-            sol, st = min(converged, key=lambda e: float(violation(np.asarray(e[0]["x"]).ravel())[1].max(initial=0)))
     elapsed = time.perf_counter() - t0
     # IPOPT relaxes bounds by ~1e-8: the constraints are judged where it stopped (clipping first
     # would break equalities through large coefficients, a torus sample's 30 N capacity times its
     # used fraction), the answer is reported within the bounds (the re-check and the SOCP judge it)
-    x_raw = np.asarray(sol["x"]).ravel()
+    x_raw = (least or sol)["x"]
     x = np.clip(x_raw, lbx, ubx)
     v = nlp.variables.unpack(x)
     g, viol = violation(x_raw)
+    iterations = sum(k for *_, k in phases)
     stats = {
         "iterations": iterations,
         "return_status": st.get("return_status", ""),
         "solve_time_ms": elapsed * 1e3,
         "success": bool(st.get("success", False)),
-        "starts": starts,
+        "phases": phases,
         "x": x,
     }
     worst = int(np.argmax(viol))
@@ -421,14 +495,25 @@ def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, refusal=_PRECHECK) -> Grasp
         if feasible_point:  # a feasible point at a stop that proved nothing: a grasp all the same
             stats["note"] = f"stopped ({stats['return_status']}) at a feasible point: optimality not proven"
         else:
-            converged = stats["return_status"] in CONVERGED_INFEASIBLE
+            detected = any(ph[0] == "grasp" and ph[1] in CONVERGED_INFEASIBLE for ph in phases)
+            converged = least is not None or detected
             status = Status.INFEASIBLE if converged else Status.UNDECIDED
-            what = (
-                f"least violation {viol[worst]:.3g} ({nlp.labels[worst]}) at IPOPT's converged infeasibility"
-                if converged
-                else f"undecided after {iterations} iterations from {starts} starts: {nlp.labels[worst]} still "
-                f"violated by {viol[worst]:.3g} (IPOPT: {stats['return_status']})"
-            )
+            if least is not None:
+                min_violation = least["f"]
+                what = (
+                    f"least total violation {min_violation:.3g} at convergence, most in {nlp.labels[worst]} "
+                    f"({viol[worst]:.3g})"
+                )
+            elif detected:
+                min_violation = float(viol[worst])
+                what = f"least violation {viol[worst]:.3g} ({nlp.labels[worst]}) at IPOPT's converged infeasibility"
+            else:
+                min_violation = math.nan
+                what = (
+                    f"undecided after {iterations} iterations: no run converged "
+                    f"({', '.join(f'{k} {r}' for k, r, _ in phases)}); {nlp.labels[worst]} still violated by "
+                    f"{viol[worst]:.3g}"
+                )
             reason = f"no {nlp.mode} grasp with {nlp.finger_set}{_at(prm.roll_rad)}: {what}"
             if nlp.mode == "enclosure":
                 _, fg = finger_geom(nlp.robot, nlp.finger_set)
@@ -442,7 +527,7 @@ def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, refusal=_PRECHECK) -> Grasp
                 reason=reason,
                 objective=float(sol["f"]),
                 basis="converged" if converged else "",
-                min_violation=float(viol[worst]) if converged else math.nan,
+                min_violation=float(min_violation),
                 stats=stats,
                 **common,
             )
