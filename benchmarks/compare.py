@@ -28,9 +28,10 @@ from vine_plan.models.kinematics import TipState, counts_to_travel
 from vine_plan.models.objects import load_object
 from vine_plan.planning.delivery import _held_karp, _heuristic, cost_tensor, parse_delivery
 from vine_plan.planning.grasp import plan_grasp
-from vine_plan.planning.grasp_nlp import grasp_nlp, solve_grasp_nlp
+from vine_plan.planning.grasp_nlp import grasp_nlp
 from vine_plan.planning.grasp_params import GraspParams
 from vine_plan.planning.grasp_seed import initial_guesses as _initial_guesses
+from vine_plan.planning.grasp_solve import solve_grasp_nlp
 from vine_plan.problems.kinematics import EXCURSION_MM, PAPER_ERRORS_MM, trajectory_errors
 from vine_plan.robot import default_robot
 

@@ -25,11 +25,12 @@ import numpy as np
 from vine_plan.models.kinematics import TipState
 from vine_plan.models.objects import load_object
 from vine_plan.planning.grasp import plan_grasp
-from vine_plan.planning.grasp_nlp import grasp_nlp, solve_grasp_nlp
+from vine_plan.planning.grasp_nlp import grasp_nlp
 from vine_plan.planning.grasp_params import PARAMS as Params
 from vine_plan.planning.grasp_params import GraspParams
 from vine_plan.planning.grasp_seed import bounds
 from vine_plan.planning.grasp_seed import initial_guesses as _initial_guesses
+from vine_plan.planning.grasp_solve import solve_grasp_nlp
 from vine_plan.robot import default_robot
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -95,8 +96,8 @@ def grid_search(nlp, prm, obj):
     from vine_plan.models.torus import zeta_for_toroid
     from vine_plan.planning.forces import check_contact_forces, disturbance_wrenches
     from vine_plan.planning.grasp_checks import contact_set, recheck_grasp
-    from vine_plan.planning.grasp_nlp import GraspSolution, Status
     from vine_plan.planning.grasp_params import finger_geom
+    from vine_plan.planning.grasp_solve import GraspSolution, Status
 
     robot = nlp.robot
     tool = robot.tool(nlp.finger_set)

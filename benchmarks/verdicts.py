@@ -25,7 +25,7 @@ from pathlib import Path
 from vine_plan.errors import VinePlanError
 from vine_plan.models.objects import load_object
 from vine_plan.planning.grasp import MARGIN_TIE, plan_grasp
-from vine_plan.planning.grasp_nlp import CONVERGED, CONVERGED_INFEASIBLE
+from vine_plan.planning.grasp_solve import CONVERGED, CONVERGED_INFEASIBLE
 from vine_plan.problems.family import random_objects
 from vine_plan.robot import default_robot
 

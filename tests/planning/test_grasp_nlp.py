@@ -11,9 +11,10 @@ from vine_plan.models.kinematics import TipState
 from vine_plan.models.objects import load_object
 from vine_plan.planning.grasp_checks import recheck_grasp
 from vine_plan.planning.grasp_constraints import FINGER_FORCE, GEOM_VARS, MODES, TORUS_FORCE, variables
-from vine_plan.planning.grasp_nlp import CONVERGED, FEAS_TOL, Status, grasp_nlp, solve_grasp_nlp
+from vine_plan.planning.grasp_nlp import grasp_nlp
 from vine_plan.planning.grasp_params import PARAMS, GraspParams
 from vine_plan.planning.grasp_seed import bounds, initial_guesses
+from vine_plan.planning.grasp_solve import CONVERGED, FEAS_TOL, Status, solve_grasp_nlp
 from vine_plan.planning.vector_layout import VectorLayout
 from vine_plan.robot import default_robot
 

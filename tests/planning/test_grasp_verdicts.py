@@ -10,7 +10,7 @@ import pytest
 from vine_plan.cli import main
 from vine_plan.models.objects import load_object, parse_object
 from vine_plan.planning.grasp import MARGIN_TIE, plan_grasp
-from vine_plan.planning.grasp_nlp import CONVERGED, CONVERGED_INFEASIBLE, Status
+from vine_plan.planning.grasp_solve import CONVERGED, CONVERGED_INFEASIBLE, Status
 from vine_plan.problems.family import random_objects
 from vine_plan.robot import default_robot
 

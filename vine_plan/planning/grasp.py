@@ -25,8 +25,9 @@ from vine_plan.planning.builder import PlanBuilder
 from vine_plan.planning.forces import ForceCheck
 from vine_plan.planning.grasp_checks import force_check, grasp_geometry, recheck_grasp
 from vine_plan.planning.grasp_constraints import MODES
-from vine_plan.planning.grasp_nlp import GraspSolution, grasp_nlp
+from vine_plan.planning.grasp_nlp import grasp_nlp
 from vine_plan.planning.grasp_params import LIFT_M, GraspParams
+from vine_plan.planning.grasp_solve import GraspSolution
 from vine_plan.planning.parallel import solve_many
 from vine_plan.robot.spec import RobotSpec
 from vine_plan.units import DEG, KPA, MM

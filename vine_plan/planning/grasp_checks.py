@@ -28,8 +28,8 @@ from vine_plan.models.objects import ObjectSpec
 from vine_plan.models.shapes import sdf
 from vine_plan.models.torus import cross_section_to_base
 from vine_plan.planning.forces import PULL_OUT, ForceCheck, check_contact_forces, disturbance_wrenches
-from vine_plan.planning.grasp_nlp import GraspSolution
 from vine_plan.planning.grasp_params import GraspParams, finger_geom
+from vine_plan.planning.grasp_solve import GraspSolution
 from vine_plan.robot.spec import RobotSpec
 from vine_plan.units import DEG, MM
 

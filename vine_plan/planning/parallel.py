@@ -20,9 +20,10 @@ from __future__ import annotations
 import multiprocessing
 import os
 
-from vine_plan.planning.grasp_nlp import GraspNLP, GraspSolution, solve_grasp_nlp
+from vine_plan.planning.grasp_nlp import GraspNLP
 from vine_plan.planning.grasp_params import GraspParams
 from vine_plan.planning.grasp_seed import precheck
+from vine_plan.planning.grasp_solve import GraspSolution, solve_grasp_nlp
 
 _JOBS: int | None = None
 _TASKS: list = []
