@@ -41,6 +41,17 @@ def pytest_sessionfinish(session, exitstatus):
     import shutil
     from pathlib import Path
 
+    if os.environ.get("PYTEST_XDIST_WORKER"):  # an xdist worker shares the run's cache: the controller removes it
+        return
     own = Path(os.environ["VINE_PLAN_CACHE_DIR"])
     if own.name.startswith("vine_plan_test_cache_"):
         shutil.rmtree(own, ignore_errors=True)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under pytest-xdist (``--dist loadgroup``), a module's tests run in one worker, so its
+    module-level data (planned grasps) is computed once; tests marked with a group of their own
+    (``ray``: one local Ray cluster at a time) keep it."""
+    for item in items:
+        if not any(True for _ in item.iter_markers("xdist_group")):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))

@@ -25,6 +25,7 @@ def test_local_pool_solves_every_problem_in_order():
     assert all(r["summary"] or r["reason"] for r in rows)
 
 
+@pytest.mark.xdist_group("ray")  # one local Ray cluster at a time under xdist
 def test_results_are_identical_on_one_or_two_workers_and_on_ray():
     """Whichever engine ran them, the results agree (timings aside)."""
     one = _strip(run_batch(FILES, "local", workers=1))

@@ -20,6 +20,7 @@ def test_the_whole_suite_passes(capsys):
     assert {p["kind"] for p in d["problems"]} >= {"grasp", "delivery", "task", "kinematics", "design"}
 
 
+@pytest.mark.xdist_group("ray")  # one local Ray cluster at a time under xdist
 def test_the_suite_passes_on_ray(capsys):
     """The same whole-suite run on the Ray engine (a local cluster) passes too."""
     if os.environ.get("VINE_PLAN_REQUIRE_RAY") != "1":

@@ -105,7 +105,9 @@ def _at(roll_rad: float) -> str:
 
 
 ELASTIC_STARTS = 2
-"""Seeds the least-violation problem starts from, in turn, while none reaches a grasp."""
+"""Seeds the least-violation problem starts from, in turn, until one run converges (over the
+54 objects of ``benchmarks/verdicts.py``, a second seed after a converged first never reached
+zero in 138 candidates, so one converged run is the verdict)."""
 CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 """IPOPT's return statuses of a converged run."""
 CONVERGED_INFEASIBLE = ("Infeasible_Problem_Detected",)
@@ -120,8 +122,8 @@ def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, refusal=_PRECHECK) -> Grasp
     to the NLP unchecked, as with ``--no-prechecks``). The grasp problem starts from the best
     seed; where it stops without a grasp (IPOPT's iteration limit, or its own local
     infeasibility detection), the least total violation of the constraints is minimized from
-    the seeds in turn (:meth:`GraspNLP.solve`, ``elastic``): at zero, the grasp problem goes on
-    from that point; converged above zero, that violation is the verdict. The answer's status:
+    the seeds in turn until a run converges (:meth:`GraspNLP.solve`, ``elastic``): at zero, the
+    grasp problem goes on from that point; converged above zero, that violation is the verdict. The answer's status:
     OPTIMAL (a grasp), INFEASIBLE with a basis (``precheck`` naming its condition, or
     ``converged`` with the least violation reached), or UNDECIDED (nothing converged)."""
     t0 = time.perf_counter()
@@ -164,9 +166,8 @@ def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, refusal=_PRECHECK) -> Grasp
             if est.get("return_status") not in CONVERGED:
                 continue
             if violation(el["x"])[1].max(initial=0) > FEAS_TOL:
-                if least is None or el["f"] < least["f"]:
-                    least = el
-                continue
+                least = el  # converged above zero: the verdict
+                break
             least = None  # a feasible point: the grasp problem goes on from it
             more, mst = run(el["x"])
             if mst.get("success", False) or violation(more["x"])[1].max(initial=0) <= FEAS_TOL:
