@@ -172,3 +172,19 @@ def test_the_elastic_problem_converges_above_zero_where_no_grasp_is():
     assert sol.status is Status.INFEASIBLE and sol.basis == "converged"
     assert sol.stats["phases"][0][:2] == ("grasp", "Maximum_Iterations_Exceeded")
     assert sol.min_violation == pytest.approx(min(totals), rel=1e-3)
+
+
+def test_an_nlp_read_back_from_the_disk_cache_has_the_formulations_own_layout():
+    """A candidate's NLP loaded from the disk cache (as another process, or an xdist worker, finds
+    it) is laid out by the formulation's own variable table, the very object a fresh build uses."""
+    from vine_plan.planning import grasp_nlp as gn
+
+    gn.grasp_nlp(R, "fingers_70", "fingertip")  # built here or read back: it is on disk now
+    key = (R.hash, "fingers_70", "fingertip")
+    kept = gn._CACHE.pop(key)
+    try:
+        again = gn.grasp_nlp(R, "fingers_70", "fingertip")
+        assert again is not kept and again.form in ("serialized", "compiled")
+        assert again.variables is variables("fingertip") and again.params is PARAMS
+    finally:
+        gn._CACHE[key] = kept

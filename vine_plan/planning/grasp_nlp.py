@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vine_plan.planning.grasp_constraints import formulate_grasp
+from vine_plan.planning.grasp_constraints import formulate_grasp, variables
 from vine_plan.planning.grasp_params import PARAMS, finger_geom
 from vine_plan.planning.vector_layout import VectorLayout
 from vine_plan.robot.spec import RobotSpec
@@ -204,12 +204,15 @@ def _record(nlp: GraspNLP) -> dict:
 def _from_record(robot: RobotSpec, finger_set: str, mode: str, rec: dict, loader) -> GraspNLP:
     if tuple(rec["params"]) != PARAMS.blocks:
         raise ValueError("the cached NLP has another parameter layout")
+    layout = variables(mode)  # the formulation's own table, not a copy of it
+    if VectorLayout(rec["blocks"]).blocks != layout.blocks:
+        raise ValueError("the cached NLP has another variable layout")
     lbg, ubg, lbx, ubx = rec["bounds"]
     return GraspNLP(
         robot=robot,
         finger_set=finger_set,
         mode=mode,
-        variables=VectorLayout(rec["blocks"]),
+        variables=layout,
         params=PARAMS,
         labels=list(rec["labels"]),
         lbg=lbg,
