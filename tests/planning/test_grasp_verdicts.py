@@ -133,4 +133,13 @@ def test_json_carries_each_candidates_status_and_basis(capsys):
         if c["status"] == "infeasible":
             assert c["basis"] in ("precheck", "converged")
             assert ("condition" in c) if c["basis"] == "precheck" else math.isfinite(c["min_violation"])
+        # each IPOPT run is listed; a converged verdict ends in a converged least-violation run or
+        # IPOPT's own detection, never in an iteration limit alone
+        runs = c["nlp_runs"]
+        assert c["iterations"] == sum(r["iterations"] for r in runs)
+        if c.get("basis") == "converged":
+            assert any(r["ipopt"] in CONVERGED for r in runs if r["problem"] == "elastic") or any(
+                r["ipopt"] in CONVERGED_INFEASIBLE for r in runs if r["problem"] == "grasp"
+            )
+    assert any(r["problem"] == "elastic" for c in d["candidates"] for r in c["nlp_runs"])
     assert f"{d['counts']['undecided']} undecided" in d["error"]

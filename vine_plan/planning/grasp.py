@@ -165,6 +165,9 @@ def _candidate_dict(c: Candidate) -> dict:
         "checked": c.checked,
         "reason": c.reason,
         "iterations": s.stats.get("iterations"),
+        "nlp_runs": [  # each IPOPT run: the grasp problem or the least-violation one, how it ended
+            {"problem": k, "ipopt": r, "iterations": n} for k, r, n in s.stats.get("phases", ())
+        ],
         "solve_time_ms": round(s.stats.get("solve_time_ms", 0.0), 3),
     }
     if s.feasible:

@@ -168,8 +168,7 @@ def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, refusal=_PRECHECK) -> Grasp
             if violation(el["x"])[1].max(initial=0) > FEAS_TOL:
                 least = el  # converged above zero: the verdict
                 break
-            least = None  # a feasible point: the grasp problem goes on from it
-            more, mst = run(el["x"])
+            more, mst = run(el["x"])  # a feasible point: the grasp problem goes on from it
             if mst.get("success", False) or violation(more["x"])[1].max(initial=0) <= FEAS_TOL:
                 sol, st = more, mst
             else:  # the feasible point itself is the answer (optimality not proven)
