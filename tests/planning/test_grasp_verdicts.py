@@ -55,7 +55,7 @@ def test_a_stopped_grasp_problem_is_decided_by_the_least_violation_problem(resul
     assert stopped, "no candidate stopped at the iteration limit: the test has nothing to check"
     for name, c in stopped:
         assert c.solution.stats["phases"][1][0] == "elastic", name
-        assert c.verdict in ("feasible", "infeasible"), (name, c.reason)
+        assert c.solution.status is not Status.UNDECIDED, (name, c.reason)  # a grasp, or a verdict
 
 
 def test_the_chosen_grasp_holds_within_ten_percent_of_the_strongest(results):
@@ -143,3 +143,27 @@ def test_json_carries_each_candidates_status_and_basis(capsys):
             )
     assert any(r["problem"] == "elastic" for c in d["candidates"] for r in c["nlp_runs"])
     assert f"{d['counts']['undecided']} undecided" in d["error"]
+
+
+def test_a_grasp_left_unchecked_could_not_have_been_chosen(results, capsys):
+    """By default a candidate whose certified margin keeps it out of the 10 % tie with the best is
+    not timed: it is `unchecked`, its margin reported as the bound, and it is neither the choice
+    nor the runner-up; `--all-candidates` decides it."""
+    res = results["strawberry"]
+    skipped = [c for c in res.candidates if c.verdict == "unchecked"]
+    assert skipped, "the strawberry has grasps below the tie: the test has nothing to check"
+    for c in skipped:
+        assert c.force is not None and c.force.holds_weight and c.plan is None
+        assert c.force.margin_n < (1 - MARGIN_TIE) * res.force.margin_n
+        assert c is not res.runner_up and c.force.margin_n <= res.runner_up.force.margin_n
+    assert f"{len(skipped)} left unchecked" in res.why
+    assert main(["grasp", "problems/grasp/strawberry.toml", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    for c in d["candidates"]:
+        if c["status"] == "unchecked":
+            assert c["margin_bound_n"] == c["margin_n"] < (1 - MARGIN_TIE) * d["margin_n"]
+    assert main(["grasp", "problems/grasp/strawberry.toml", "--json", "--all-candidates"]) == 0
+    full = json.loads(capsys.readouterr().out)
+    assert full["counts"]["unchecked"] == 0
+    assert full["counts"]["feasible"] == d["counts"]["feasible"] + d["counts"]["unchecked"]
+    assert (full["finger_set"], full["mode"], full["margin_n"]) == (d["finger_set"], d["mode"], d["margin_n"])

@@ -272,7 +272,13 @@ def grasp(args) -> Result:
     if args.from_tip_mm is not None:
         start = TipState(validate_tip(np.array(args.from_tip_mm) * MM, "--from-tip-mm"), start.zeta_m)
     result = plan_grasp(
-        robot, obj, start, prefer=args.prefer, min_margin_n=args.min_margin_n, prechecks=not args.no_prechecks
+        robot,
+        obj,
+        start,
+        all_candidates=args.all_candidates,
+        prefer=args.prefer,
+        min_margin_n=args.min_margin_n,
+        prechecks=not args.no_prechecks,
     )
     s = result.summary()
     s["plan_file"] = s["figure"] = None

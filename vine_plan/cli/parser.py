@@ -130,7 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument(
         "--all-candidates",
         action="store_true",
-        help="kept for scripts: every candidate is decided (the ranking needs each one's margin)",
+        help="decide every candidate (default: a grasp whose certified margin keeps it from being the choice or "
+        "the runner-up is left unchecked, its plan not timed)",
     )
     gr.add_argument(
         "--prefer",

@@ -1,11 +1,10 @@
 """Grasp planning: from an object specification to a timed plan (issue 4).
 
-:func:`plan_grasp` solves the joint NLP for every (finger set, grasp mode) candidate,
-picks the best feasible one (robustness first, then objective), re-checks it with the
-model functions outside the optimizer, checks its contact forces with an SOCP, builds
-the task sequence (approach, transport, advance, inflate, carry, release, retract, stow)
-and times it into a plan.
-"""
+:func:`plan_grasp` decides every (finger set, grasp mode, approach roll) candidate with the
+joint NLP (:mod:`vine_plan.planning.grasp_solve`), re-checks each solution with the model
+functions outside the optimizer, certifies its contact forces with the SOCP, times the task
+sequence (approach, transport, advance, inflate, carry, release, retract, stow) of those
+that can be chosen, and ranks them by certified margin (:func:`rank_grasps`)."""
 
 from __future__ import annotations
 
@@ -188,13 +187,15 @@ def _candidate_dict(c: Candidate) -> dict:
             d["min_violation"] = float(f"{s.min_violation:.6g}")
     if c.force is not None:
         d["margin_n"] = round(c.force.margin_n, 4)
+        if not c.checked:
+            d["margin_bound_n"] = d["margin_n"]  # what it holds at most: why it was not timed
     if c.plan is not None:
         d["duration_s"] = round(c.plan.duration_s, 3)
     return d
 
 
-def _evaluate(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, start: TipState, t: dict) -> Candidate:
-    """Every check after the NLP: re-check, contact forces, sequence and timing."""
+def _check(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, t: dict) -> Candidate:
+    """The checks of an NLP solution before its plan is timed: re-check and contact forces."""
     cand = Candidate(sol, obj, reason=sol.reason)
     if not sol.feasible:
         return cand
@@ -204,20 +205,70 @@ def _evaluate(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, start: TipS
         return cand
     ta = time.perf_counter()
     cand.force = force_check(robot, obj, sol)
-    tb = time.perf_counter()
-    t["forces"] = t.get("forces", 0.0) + (tb - ta) * 1e3
+    t["forces"] = t.get("forces", 0.0) + (time.perf_counter() - ta) * 1e3
     if not cand.force.holds_weight:
         cand.reason = f"the contact forces cannot hold the object's weight (SOCP: {cand.force.status})"
-        return cand
+    return cand
+
+
+def _holds(c: Candidate) -> bool:
+    return c.force is not None and c.force.holds_weight
+
+
+def _time_plan(robot: RobotSpec, cand: Candidate, start: TipState, t: dict) -> None:
+    """The last check: the grasp's task sequence, timed into its plan."""
+    sol = cand.solution
+    tb = time.perf_counter()
     try:
-        cand.plan = build_grasp_sequence(robot, obj, sol, start, robot.tool(sol.finger_set).pressure_channel)
+        cand.plan = build_grasp_sequence(robot, cand.obj, sol, start, robot.tool(sol.finger_set).pressure_channel)
+        cand.feasible = True
     except InfeasibleError as e:
         cand.reason = str(e)
-        return cand
     finally:
         t["sequence"] = t.get("sequence", 0.0) + (time.perf_counter() - tb) * 1e3
-    cand.feasible = True
-    return cand
+
+
+def _time_what_can_be_chosen(
+    robot: RobotSpec, cands: list[Candidate], start: TipState, t: dict, prefer: str, min_margin: float, every: bool
+) -> None:
+    """Time the plans of the candidates that hold the weight, as far as the ranking needs them: all
+    with ``every``; else (``prefer="margin"``) those within :data:`MARGIN_TIE` of the best margin
+    still possible, and the next by margin until a runner-up is had, or (``"time"``) those holding
+    ``min_margin``. The others stay unchecked: their certified margin is the bound that keeps
+    them from being chosen."""
+    held = sorted((c for c in cands if _holds(c)), key=lambda c: -c.force.margin_n)
+    tried: set[int] = set()
+
+    def time_it(c: Candidate) -> None:
+        tried.add(id(c))
+        _time_plan(robot, c, start, t)
+
+    if every or prefer == "time":
+        for c in held:
+            if every or c.force.margin_n >= min_margin:
+                time_it(c)
+    else:
+        while True:  # the tie set of the best margin still possible, timed (a refused plan drops out)
+            alive = [c for c in held if c.feasible or id(c) not in tried]
+            if not alive:
+                break
+            best = max(c.force.margin_n for c in alive)
+            todo = [c for c in alive if id(c) not in tried and c.force.margin_n >= (1.0 - MARGIN_TIE) * best]
+            if not todo:
+                break
+            for c in todo:
+                time_it(c)
+        for c in held:  # a runner-up: the next by margin whose plan passes
+            if sum(1 for k in held if k.feasible) >= 2:
+                break
+            if id(c) not in tried:
+                time_it(c)
+    for c in held:
+        if id(c) not in tried:
+            c.checked = False
+            c.reason = f"not timed: its certified margin {c.force.margin_n:.2f} N (the bound on what it holds) " + (
+                f"is below --min-margin-n {min_margin:.2f} N" if prefer == "time" else "cannot make it the choice"
+            )
 
 
 def approach_rolls(robot: RobotSpec, obj: ObjectSpec) -> tuple[float, ...]:
@@ -274,12 +325,12 @@ def plan_grasp(
 ) -> GraspResult:
     """Plan a grasp of ``obj``: every candidate (finger set, mode, approach roll) solved by the
     NLP (after its prechecks, unless ``prechecks`` is False), every solution put through the
-    re-check, the contact forces and the sequence, and the grasps that pass ranked by
-    :func:`rank_grasps` (``prefer``; ``min_margin_n`` defaults to half the object's weight). An
-    infeasible object gives a result with ``plan = None`` and every candidate's reason.
-    ``all_candidates`` is kept for scripts: every candidate is decided. ``rolls`` overrides the
-    approach rolls (a task cannot turn the base mid-way)."""
-    del all_candidates  # every NLP solution is checked: the ranking needs each one's margin
+    re-check and the contact forces, the plans of those that can be chosen timed, and the grasps
+    that pass ranked by :func:`rank_grasps` (``prefer``; ``min_margin_n`` defaults to half the
+    object's weight). A candidate whose certified margin keeps it from being chosen (or from
+    being the runner-up) is left unchecked, unless ``all_candidates``: then every candidate is
+    decided. An infeasible object gives a result with ``plan = None`` and every candidate's
+    reason. ``rolls`` overrides the approach rolls (a task cannot turn the base mid-way)."""
     t0 = time.perf_counter()
     start = TipState.home(robot) if start is None else start
     validate_tip(start.tip_m, "start tip")
@@ -306,19 +357,18 @@ def plan_grasp(
     sols = list(zip(seens, solve_many(tasks, prechecks), strict=True))
     t1 = time.perf_counter()
     timings = {"nlp": (t1 - t0) * 1e3}
-    cands = [Candidate(s, seen, reason=s.reason) for seen, s in sols]
-    for i, c in enumerate(cands):
-        if c.solution.feasible:
-            cands[i] = _evaluate(robot, c.obj, c.solution, start, timings)
+    cands = [_check(robot, seen, s, timings) for seen, s in sols]
+    _time_what_can_be_chosen(robot, cands, start, timings, prefer, min_margin, all_candidates)
     ok = [c for c in cands if c.feasible]
     result = GraspResult(robot, obj, cands, timings_ms=timings)
     ranked = rank_grasps(ok, prefer, min_margin)
     timings["total"] = (time.perf_counter() - t0) * 1e3
     if not ranked:
         counts = result.verdict_counts()
+        n_held = sum(1 for c in cands if _holds(c))
         head = (
-            f"no grasp holds {min_margin:.2f} N beyond its weight (--min-margin-n) among {len(ok)} feasible: "
-            if ok
+            f"no grasp holds {min_margin:.2f} N beyond its weight (--min-margin-n) among {n_held} that hold it: "
+            if n_held
             else f"no feasible grasp ({counts['infeasible']} infeasible, {counts['undecided']} undecided): "
         )
         result.why = head + " | ".join(
@@ -332,9 +382,12 @@ def plan_grasp(
         if prefer == "margin"
         else f"the shortest plan holding at least {min_margin:.2f} N"
     )
+    n_skip = result.verdict_counts()["unchecked"]
+    skipped = f"; {n_skip} left unchecked, their certified margins too low to be chosen" if n_skip else ""
     result.why = (
         f"{s.mode} grasp with {s.finger_set}{_roll_tag(s, ' at roll ')}: holds {ch.force.margin_n:.2f} N beyond its "
-        f"weight against every tested disturbance, plan {ch.plan.duration_s:.1f} s ({rule}, of {len(ok)} feasible)"
+        f"weight against every tested disturbance, plan {ch.plan.duration_s:.1f} s "
+        f"({rule}, of {len(ok)} feasible{skipped})"
     )
     if len(ranked) > 1:
         r = ranked[1].solution
