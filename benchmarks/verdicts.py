@@ -1,14 +1,15 @@
 """Issue 23's acceptance over the paper's objects and a seeded random family.
 
 Per object (problems/grasp and ``--family N`` members of ``vine_plan.problems.family`` with
-``--seed``), the planner with every candidate decided, and again with ``--no-prechecks``
-where a precheck refused something. Checks, over all of them:
+``--seed``), the planner with every candidate decided (``--all-candidates``), with its default
+policy, and with ``--no-prechecks`` where a precheck refused something. Checks, over all of them:
 
 1. no infeasible verdict comes from an iteration limit (each converged one ends in a converged
    least-violation run or IPOPT's own infeasibility detection);
 2. every infeasible candidate has a basis;
 3. no candidate a precheck refused is feasible without the prechecks;
-4. the chosen grasp's margin is within 10 % of the best feasible candidate's.
+4. the chosen grasp's margin is within 10 % of the best feasible candidate's, and the default
+   policy (which leaves grasps that cannot be chosen unchecked) chooses the same grasp.
 
     python benchmarks/verdicts.py [--family 40] [--seed 23] [--workers 2] [--json]
 """
@@ -42,11 +43,16 @@ def judge(obj) -> dict:
     robot = default_robot()
     t0 = time.perf_counter()
     try:
-        res = plan_grasp(robot, obj)
+        res = plan_grasp(robot, obj, all_candidates=True)
     except VinePlanError as e:
         return {"object": obj.name, "skipped": str(e)}
     ms = (time.perf_counter() - t0) * 1e3
     problems = []
+    default = plan_grasp(robot, obj)  # what the planner chooses without deciding every candidate
+    if (default.chosen is None) != (res.chosen is None) or (
+        res.chosen is not None and _key(default.chosen) != _key(res.chosen)
+    ):
+        problems.append("the default policy chose otherwise than deciding every candidate")
     for c in res.candidates:
         s = c.solution
         if c.verdict != "infeasible":
