@@ -214,7 +214,13 @@ def build_parser() -> argparse.ArgumentParser:
     dv.add_argument("--order", metavar="A,B,...", help="evaluate this delivery order instead of optimizing")
 
     bn = add(
-        sub, "bench", "bench", "run the benchmark problem suite against its expectations", "robot", "engine", "json"
+        sub,
+        "bench",
+        "suite_commands.bench",
+        "run the benchmark problem suite against its expectations",
+        "robot",
+        "engine",
+        "json",
     )
     bn.add_argument("path", nargs="?", default="problems", help="suite folder, glob or file (default: problems)")
     bn.add_argument("--update-readme", metavar="README", help="rewrite the README's results section")
@@ -229,7 +235,15 @@ def build_parser() -> argparse.ArgumentParser:
     pre.add_argument("--tool", required=True)
     pre.add_argument("--growth-mm", type=finite, required=True, help="eversion growth after entry [mm]")
 
-    bt = add(sub, "batch", "batch", "plan many problem files on a local pool or on Ray", "robot", "engine", "json")
+    bt = add(
+        sub,
+        "batch",
+        "suite_commands.batch",
+        "plan many problem files on a local pool or on Ray",
+        "robot",
+        "engine",
+        "json",
+    )
     bt.add_argument("path", help="folder, glob or file")
 
     ca = sub.add_parser("cache", help="the on-disk cache of built solvers, maps and curves")
