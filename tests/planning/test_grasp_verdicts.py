@@ -162,6 +162,9 @@ def test_a_grasp_left_unchecked_could_not_have_been_chosen(results, capsys):
     for c in d["candidates"]:
         if c["status"] == "unchecked":
             assert c["margin_bound_n"] == c["margin_n"] < (1 - MARGIN_TIE) * d["margin_n"]
+    assert main(["grasp", "problems/grasp/strawberry.toml"]) == 0  # the table shows the bound
+    rows = [line for line in capsys.readouterr().out.splitlines() if " unchecked " in line]
+    assert len(rows) == len(skipped) and all("<=" in line for line in rows)
     assert main(["grasp", "problems/grasp/strawberry.toml", "--json", "--all-candidates"]) == 0
     full = json.loads(capsys.readouterr().out)
     assert full["counts"]["unchecked"] == 0

@@ -179,7 +179,11 @@ def grasp(s: dict) -> list[str]:
         f"  {'finger set':<13}{'mode':<11}{'roll':>5}  {'status':<11}{'margin N':>9}{'ms':>8}{'iter':>6}  reason"
     )
     for c in s["candidates"]:
-        margin = f"{c['margin_n']:.3f}" if c.get("margin_n") is not None and c["feasible"] else "-"
+        margin = "-"
+        if c.get("margin_n") is not None and c["feasible"]:
+            margin = f"{c['margin_n']:.3f}"
+        elif c.get("margin_bound_n") is not None:  # unchecked: what it holds at most
+            margin = f"<={c['margin_bound_n']:.3f}"
         out.append(
             f"  {c['finger_set']:<13}{c['mode']:<11}{c['approach_roll_deg']:>5g}  {c['status']:<11}{margin:>9}"
             f"{c['solve_time_ms']:>8.1f}{c['iterations'] or 0:>6}  {c['reason']}"
