@@ -3,10 +3,6 @@ import tempfile
 
 # One fresh disk cache for the whole run (and the CLI processes it starts), never the user's.
 os.environ.setdefault("VINE_PLAN_CACHE_DIR", tempfile.mkdtemp(prefix="vine_plan_test_cache_"))  # removed at the end
-if os.environ.get("PYTEST_XDIST_WORKER"):
-    # the xdist workers are the parallelism (as batch workers are): a plan solves its candidates
-    # in turn, so the processes stay within the CPUs and the real-time drive tests keep one
-    os.environ.setdefault("VINE_PLAN_JOBS", "1")
 
 import numpy as np
 import pytest
