@@ -9,7 +9,9 @@ policy, and with ``--no-prechecks`` where a precheck refused something. Checks, 
 2. every infeasible candidate has a basis;
 3. no candidate a precheck refused is feasible without the prechecks;
 4. the chosen grasp's margin is within 10 % of the best feasible candidate's, and the default
-   policy (which leaves grasps that cannot be chosen unchecked) chooses the same grasp.
+   policy (which leaves grasps that cannot be chosen unchecked) chooses the same grasp;
+5. no certified margin exceeds the candidate's bound before any solve (the fingertip torsion
+   bound, ``vine_plan.planning.grasp_bounds.margin_bound``), which the default policy skips by.
 
     python benchmarks/verdicts.py [--family 40] [--seed 23] [--workers 2] [--json]
 """
@@ -69,6 +71,10 @@ def judge(obj) -> dict:
         for k in refused:
             if without[k].feasible:
                 problems.append(f"{k} refused by a precheck but feasible without it")
+    bounded = [c for c in res.candidates if c.force is not None and c.force.holds_weight and c.bound_n < 1e300]
+    for c in bounded:
+        if c.force.margin_n > c.bound_n + 1e-9:
+            problems.append(f"{_key(c)} certified margin {c.force.margin_n:.4f} N above its bound {c.bound_n:.4f} N")
     ok = [c for c in res.candidates if c.feasible]
     best = max((c.force.margin_n for c in ok), default=None)
     chosen = None if res.chosen is None else res.chosen.force.margin_n
@@ -88,6 +94,10 @@ def judge(obj) -> dict:
             b: sum(1 for c in res.candidates if c.verdict == "infeasible" and c.solution.basis == b)
             for b in ("precheck", "converged")
         },
+        "bound_checked": len(bounded),
+        "left_unsolved": sum(1 for c in default.candidates if c.verdict == "unchecked" and c.force is None),
+        "default_nlp_ms": round(default.timings_ms.get("nlp", 0.0), 1),
+        "all_nlp_ms": round(res.timings_ms.get("nlp", 0.0), 1),
         "chosen_margin_n": chosen,
         "best_margin_n": best,
         "plan_ms": round(ms, 1),
@@ -116,6 +126,8 @@ def main(argv=None) -> int:
     total = {k: sum(r["counts"][k] for r in judged) for k in ("feasible", "infeasible", "undecided", "unchecked")}
     bases = {k: sum(r["bases"][k] for r in judged) for k in ("precheck", "converged")}
     problems = [f"{r['object']}: {p}" for r in judged for p in r["problems"]]
+    bound = {k: sum(r[k] for r in judged) for k in ("bound_checked", "left_unsolved")}
+    nlp_s = {k: round(sum(r[k] for r in judged) / 1e3, 1) for k in ("default_nlp_ms", "all_nlp_ms")}
     paths: dict[str, int] = {}
     for r in judged:
         for k, n in r["paths"].items():
@@ -125,6 +137,8 @@ def main(argv=None) -> int:
         "skipped": len(rows) - len(judged),
         "candidates": total,
         "infeasible_by_basis": bases,
+        "bounds": bound,
+        "nlp_s": nlp_s,
         "nlp_paths": dict(sorted(paths.items(), key=lambda kv: -kv[1])),
         "problems": problems,
         "passed": not problems,
@@ -134,10 +148,15 @@ def main(argv=None) -> int:
     else:
         for k, n in summary["nlp_paths"].items():
             print(f"  {n:4d}  {k}")
-        verdict = "all four checks hold" if not problems else f"{len(problems)} problems"
+        verdict = "all five checks hold" if not problems else f"{len(problems)} problems"
         print(
             f"{len(judged)} objects ({summary['skipped']} skipped: inside the robot), "
             f"{sum(total.values())} candidates: {total}; infeasible by basis {bases}; {verdict}"
+        )
+        print(
+            f"bound: {bound['bound_checked']} certified fingertip margins within their bound; the default policy "
+            f"left {bound['left_unsolved']} candidates unsolved by it; NLP time {nlp_s['default_nlp_ms']} s "
+            f"(default) against {nlp_s['all_nlp_ms']} s (every candidate)"
         )
     return 0 if not problems else 1
 

@@ -146,27 +146,42 @@ def test_json_carries_each_candidates_status_and_basis(capsys):
 
 
 def test_a_grasp_left_unchecked_could_not_have_been_chosen(results, capsys):
-    """By default a candidate whose certified margin keeps it out of the 10 % tie with the best is
-    not timed: it is `unchecked`, its margin reported as the bound, and it is neither the choice
-    nor the runner-up; `--all-candidates` decides it."""
+    """By default a candidate that cannot be chosen is left `unchecked`, with the bound that keeps it
+    out of the 10 % tie with the best: a grasp whose certified margin is that low is not timed; a
+    fingertip candidate whose torsion bound is that low is not even solved. Neither is the choice
+    nor the runner-up; `--all-candidates` decides them all, and chooses the same grasp."""
     res = results["strawberry"]
     skipped = [c for c in res.candidates if c.verdict == "unchecked"]
-    assert skipped, "the strawberry has grasps below the tie: the test has nothing to check"
-    for c in skipped:
-        assert c.force is not None and c.force.holds_weight and c.plan is None
+    untimed = [c for c in skipped if c.force is not None]
+    unsolved = [c for c in skipped if c.force is None]
+    assert untimed and unsolved, "the strawberry has both kinds: the test has nothing to check"
+    for c in untimed:
+        assert c.force.holds_weight and c.plan is None
         assert c.force.margin_n < (1 - MARGIN_TIE) * res.force.margin_n
         assert c is not res.runner_up and c.force.margin_n <= res.runner_up.force.margin_n
+    for c in unsolved:
+        assert c.solution.status is Status.NOT_SOLVED and c.solution.stats.get("iterations", 0) == 0
+        assert c.bound_n < (1 - MARGIN_TIE) * res.force.margin_n and "not solved" in c.reason
     assert f"{len(skipped)} left unchecked" in res.why
     assert main(["grasp", "problems/grasp/strawberry.toml", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     for c in d["candidates"]:
         if c["status"] == "unchecked":
-            assert c["margin_bound_n"] == c["margin_n"] < (1 - MARGIN_TIE) * d["margin_n"]
+            assert c["margin_bound_n"] < (1 - MARGIN_TIE) * d["margin_n"]
+            if "margin_n" in c:
+                assert c["margin_bound_n"] == c["margin_n"]
+            else:
+                assert c["nlp_runs"] == [] and c["mode"] == "fingertip"
     assert main(["grasp", "problems/grasp/strawberry.toml"]) == 0  # the table shows the bound
     rows = [line for line in capsys.readouterr().out.splitlines() if " unchecked " in line]
     assert len(rows) == len(skipped) and all("<=" in line for line in rows)
     assert main(["grasp", "problems/grasp/strawberry.toml", "--json", "--all-candidates"]) == 0
     full = json.loads(capsys.readouterr().out)
     assert full["counts"]["unchecked"] == 0
-    assert full["counts"]["feasible"] == d["counts"]["feasible"] + d["counts"]["unchecked"]
+    assert full["counts"]["feasible"] >= d["counts"]["feasible"] + len(untimed)
     assert (full["finger_set"], full["mode"], full["margin_n"]) == (d["finger_set"], d["mode"], d["margin_n"])
+    key = {(c["finger_set"], c["mode"], c["approach_roll_deg"]): c for c in full["candidates"]}
+    for c in d["candidates"]:  # what an unsolved candidate holds once solved: at most its bound
+        k = key[(c["finger_set"], c["mode"], c["approach_roll_deg"])]
+        if c["status"] == "unchecked" and "margin_n" not in c and "margin_n" in k:
+            assert k["margin_n"] <= c["margin_bound_n"] + 1e-4

@@ -22,11 +22,13 @@ from vine_plan.models.objects import ObjectSpec, check_object_outside_robot
 from vine_plan.plan import Plan
 from vine_plan.planning.builder import PlanBuilder
 from vine_plan.planning.forces import ForceCheck
+from vine_plan.planning.grasp_bounds import margin_bound
 from vine_plan.planning.grasp_checks import force_check, grasp_geometry, recheck_grasp
 from vine_plan.planning.grasp_constraints import MODES
 from vine_plan.planning.grasp_nlp import grasp_nlp
 from vine_plan.planning.grasp_params import LIFT_M, GraspParams
-from vine_plan.planning.grasp_solve import GraspSolution
+from vine_plan.planning.grasp_seed import precheck
+from vine_plan.planning.grasp_solve import GraspSolution, Status
 from vine_plan.planning.parallel import solve_many
 from vine_plan.robot.spec import RobotSpec
 from vine_plan.units import DEG, KPA, MM
@@ -55,6 +57,10 @@ class Candidate:
     """The timed plan (None when refused)."""
     checked: bool = True
     """False for a candidate left unchecked: neither feasible nor refused."""
+    bound_n: float = math.inf
+    """Upper bound on its certified margin before any solve [N] (``grasp_bounds.margin_bound``)."""
+    timed: bool = False
+    """Whether its task sequence was built (successfully or not)."""
 
     @property
     def verdict(self) -> str:
@@ -189,6 +195,8 @@ def _candidate_dict(c: Candidate) -> dict:
         d["margin_n"] = round(c.force.margin_n, 4)
         if not c.checked:
             d["margin_bound_n"] = d["margin_n"]  # what it holds at most: why it was not timed
+    elif not c.checked:
+        d["margin_bound_n"] = round(c.bound_n, 4)  # what it holds at most: why it was not solved
     if c.plan is not None:
         d["duration_s"] = round(c.plan.duration_s, 3)
     return d
@@ -218,6 +226,7 @@ def _holds(c: Candidate) -> bool:
 def _time_plan(robot: RobotSpec, cand: Candidate, start: TipState, t: dict) -> None:
     """The last check: the grasp's task sequence, timed into its plan."""
     sol = cand.solution
+    cand.timed = True
     tb = time.perf_counter()
     try:
         cand.plan = build_grasp_sequence(robot, cand.obj, sol, start, robot.tool(sol.finger_set).pressure_channel)
@@ -237,7 +246,7 @@ def _time_what_can_be_chosen(
     ``min_margin``. The others stay unchecked: their certified margin is the bound that keeps
     them from being chosen."""
     held = sorted((c for c in cands if _holds(c)), key=lambda c: -c.force.margin_n)
-    tried: set[int] = set()
+    tried: set[int] = {id(c) for c in held if c.timed}
 
     def time_it(c: Candidate) -> None:
         tried.add(id(c))
@@ -269,6 +278,67 @@ def _time_what_can_be_chosen(
             c.reason = f"not timed: its certified margin {c.force.margin_n:.2f} N (the bound on what it holds) " + (
                 f"is below --min-margin-n {min_margin:.2f} N" if prefer == "time" else "cannot make it the choice"
             )
+
+
+def _decide(
+    robot: RobotSpec,
+    tasks: list,
+    seens: list[ObjectSpec],
+    refusals: list,
+    bounds: list[float],
+    start: TipState,
+    t: dict,
+    prefer: str,
+    min_margin: float,
+    every: bool,
+) -> list[Candidate]:
+    """Every candidate solved and checked (:func:`_check`), except those whose bound on what they
+    hold (``bounds``, :func:`~vine_plan.planning.grasp_bounds.margin_bound`) keeps them from being
+    chosen, left unsolved and ``unchecked``: with ``prefer="margin"`` the unbounded candidates are
+    solved first, the plan of the best of them that holds the weight is timed, and a bounded one
+    is solved only if its bound reaches within :data:`MARGIN_TIE` of that margin; with
+    ``"time"`` one whose bound is below ``min_margin`` is not solved. ``every``: all are solved."""
+    out: list[Candidate | None] = [None] * len(tasks)
+
+    def solve(idx: list[int]) -> None:
+        ta = time.perf_counter()
+        sols = solve_many([tasks[i] for i in idx], [refusals[i] for i in idx])
+        t["nlp"] += (time.perf_counter() - ta) * 1e3
+        for i, sol in zip(idx, sols, strict=True):
+            out[i] = _check(robot, seens[i], sol, t)
+            out[i].bound_n = bounds[i]
+
+    def leave(idx: list[int], why: str) -> None:
+        for i in idx:
+            nlp, prm = tasks[i]
+            sol = GraspSolution(nlp.finger_set, nlp.mode, Status.NOT_SOLVED, roll_rad=prm.roll_rad)
+            out[i] = Candidate(sol, seens[i], reason=why.format(bound=bounds[i]), checked=False, bound_n=bounds[i])
+
+    open_ = [i for i, r in enumerate(refusals) if not r]
+    if every:
+        solve(list(range(len(tasks))))
+    elif prefer == "time":
+        low = [i for i in open_ if bounds[i] < min_margin]
+        leave(low, f"not solved: it holds at most {{bound:.3f}} N, below --min-margin-n {min_margin:.2f} N")
+        solve([i for i in range(len(tasks)) if i not in low])
+    else:
+        first = [i for i in range(len(tasks)) if refusals[i] or math.isinf(bounds[i])]
+        solve(first)
+        best = 0.0  # what the best feasible grasp so far holds: its plan timed, margin first
+        for c in sorted((out[i] for i in first if _holds(out[i])), key=lambda c: -c.force.margin_n):
+            _time_plan(robot, c, start, t)
+            if c.feasible:
+                best = c.force.margin_n
+                break
+        rest = [i for i in range(len(tasks)) if i not in first]
+        low = [i for i in rest if bounds[i] < (1.0 - MARGIN_TIE) * best]
+        leave(
+            low,
+            f"not solved: it holds at most {{bound:.3f}} N (its fingertips' torsion), below {1 - MARGIN_TIE:.0%} "
+            f"of the {best:.2f} N a feasible grasp holds, so it cannot be chosen",
+        )
+        solve([i for i in rest if i not in low])
+    return out
 
 
 def approach_rolls(robot: RobotSpec, obj: ObjectSpec) -> tuple[float, ...]:
@@ -354,10 +424,13 @@ def plan_grasp(
                 if mode in obj.modes:
                     seens.append(seen)
                     tasks.append((grasp_nlp(robot, fs, mode), prm))
-    sols = list(zip(seens, solve_many(tasks, prechecks), strict=True))
-    t1 = time.perf_counter()
-    timings = {"nlp": (t1 - t0) * 1e3}
-    cands = [_check(robot, seen, s, timings) for seen, s in sols]
+    refusals = [precheck(nlp, prm) if prechecks else None for nlp, prm in tasks]
+    bounds = [  # --no-prechecks: every candidate goes to the NLP
+        margin_bound(robot, nlp.mode, nlp.finger_set, nlp.upper("bend"), prm) if prechecks else math.inf
+        for nlp, prm in tasks
+    ]
+    timings = {"nlp": 0.0}
+    cands = _decide(robot, tasks, seens, refusals, bounds, start, timings, prefer, min_margin, all_candidates)
     _time_what_can_be_chosen(robot, cands, start, timings, prefer, min_margin, all_candidates)
     ok = [c for c in cands if c.feasible]
     result = GraspResult(robot, obj, cands, timings_ms=timings)
@@ -383,7 +456,7 @@ def plan_grasp(
         else f"the shortest plan holding at least {min_margin:.2f} N"
     )
     n_skip = result.verdict_counts()["unchecked"]
-    skipped = f"; {n_skip} left unchecked, their certified margins too low to be chosen" if n_skip else ""
+    skipped = f"; {n_skip} left unchecked, what they hold at most too low to be chosen" if n_skip else ""
     result.why = (
         f"{s.mode} grasp with {s.finger_set}{_roll_tag(s, ' at roll ')}: holds {ch.force.margin_n:.2f} N beyond its "
         f"weight against every tested disturbance, plan {ch.plan.duration_s:.1f} s "

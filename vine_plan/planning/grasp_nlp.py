@@ -152,6 +152,11 @@ IPOPT_OPTIONS = {
     # MUMPS's AMF ordering: over the 79 problems/grasp candidates that reach the NLP, the same
     # iterations and verdicts as the default ordering, 11 % less time (30.7 s against 34.5 s)
     "ipopt.mumps_pivot_order": 2,
+    # a restoration phase stuck at a point of least violation (the grasp problem of an infeasible
+    # candidate) ends after 30 iterations instead of running to the 300-iteration limit, and the
+    # least-violation problem decides: over problems/grasp with every candidate decided, the same
+    # verdicts and margins in 11 % fewer iterations (17268 against 19351)
+    "ipopt.max_resto_iter": 30,
 }
 """The solver options of every grasp NLP (part of the cache key)."""
 

@@ -18,12 +18,6 @@ import numpy as np
 from vine_plan.models.body import collapse_margin, max_unsupported_span
 from vine_plan.models.contact import (
     FingerGeom,
-    blocking_moment,
-    credited_pivot,
-    finger_base,
-    finger_normal_capacity,
-    finger_point,
-    pivot_stiffness,
 )
 from vine_plan.models.grasp import (
     beyond_widest_margin,
@@ -35,6 +29,7 @@ from vine_plan.models.grasp import (
 from vine_plan.models.kinematics import launch_angle
 from vine_plan.models.shapes import sdf
 from vine_plan.models.torus import tool_zeta_for_toroid
+from vine_plan.planning.grasp_bounds import fingertip_normal_limit
 from vine_plan.planning.grasp_constraints import MIN_GRASP_PRESSURE_PA
 from vine_plan.planning.grasp_params import OFF_TORUS_M, GraspParams, finger_geom
 from vine_plan.planning.vector_layout import VectorLayout
@@ -265,11 +260,7 @@ def precheck(nlp: GraspProblem, prm: GraspParams) -> Refusal | None:
     ry = min(max(0.0, lo_ry), hi_ry) if ww != 0 else lo_ry
     cands = [lo_ry, hi_ry, ry]
     need = min(abs(v * ww - rw * wy) for v in cands)
-    # the most the pivot can add: its stiffness at the highest pressures times the credited pivot
-    pm = float(pivot_stiffness(robot, design, pb_max, design.max_pressure_pa)) * credited_pivot(robot, design)
-    reach = float(np.hypot(*(np.array(finger_point(fg, 0.0, max_bend, 1.0)[:2]) - finger_base(fg, 0.0)[:2])))
-    n_max = finger_normal_capacity(float(blocking_moment(design, design.max_pressure_pa)), pm, max(reach, 1e-3))
-    n_max = min(n_max, prm.fmax_n)
+    n_max = min(fingertip_normal_limit(robot, nlp.finger_set, max_bend), prm.fmax_n)
     tcap = 2 * torsional_capacity(prm.friction, robot.contact_patch_m, n_max)
     if need > tcap:
         return Refusal(

@@ -33,6 +33,8 @@ class Status(Enum):
     INFEASIBLE = "infeasible"
     PRECHECK_FAILED = "precheck_failed"
     UNDECIDED = "undecided"
+    NOT_SOLVED = "not_solved"
+    """Left unsolved: its bound on what it holds kept it from being chosen (the planner's call)."""
 
 
 @dataclass(frozen=True)

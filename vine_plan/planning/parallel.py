@@ -79,11 +79,11 @@ def _solve(i: int) -> GraspSolution:
     return solve_grasp_nlp(nlp, prm, reason)
 
 
-def solve_many(tasks: list[tuple[GraspNLP, GraspParams]], prechecks: bool = True) -> list[GraspSolution]:
-    """Every candidate's answer, in order: prechecks here (unless ``prechecks`` is False: every
-    candidate goes to the NLP), the NLPs on :func:`jobs` processes."""
+def solve_many(tasks: list[tuple[GraspNLP, GraspParams]], refusals: list | None = None) -> list[GraspSolution]:
+    """Every candidate's answer, in order, the NLPs on :func:`jobs` processes. ``refusals``: per
+    task, its precheck's answer (a refusal, or None: it goes to the NLP); None: the prechecks run here."""
     global _TASKS
-    reasons = [precheck(nlp, prm) if prechecks else None for nlp, prm in tasks]
+    reasons = [precheck(nlp, prm) for nlp, prm in tasks] if refusals is None else list(refusals)
     todo = [i for i, r in enumerate(reasons) if not r]
     n = min(jobs(), len(todo))
     if n < 2 or not _can_fork():
