@@ -15,7 +15,7 @@ import pytest
 from vine_plan import cache
 
 ROOT = Path(__file__).resolve().parent.parent
-OBJECT = str(ROOT / "problems/grasp/strawberry.toml")  # four candidates: every solver is used
+OBJECT = str(ROOT / "problems/grasp/strawberry.toml")  # every solver is built for its candidates
 
 
 def _cli(*args, cache_dir: Path | None, enabled: bool = True) -> subprocess.CompletedProcess:
@@ -241,6 +241,10 @@ def test_a_whole_entry_copied_under_another_name_is_refused(three_runs, tmp_path
     assert r.returncode == 0, r.stderr
     assert r.stderr == ""
     assert _plan_without_timings(out) == _plan_without_timings(plans["off"])
+    # the default plan leaves the fingertip candidates unsolved (their bound is below the choice):
+    # deciding every candidate loads every solver, so every misplaced entry is met and rebuilt
+    r = _cli("grasp", OBJECT, "--all-candidates", "-o", str(tmp_path / "all.json"), cache_dir=c)
+    assert r.returncode == 0 and r.stderr == "", r.stderr
     info = json.loads(_cli("cache", "info", "--json", cache_dir=c).stdout)
     assert all(e["valid"] for e in info["entries"]), [e["file"] for e in info["entries"] if not e["valid"]]
 

@@ -16,8 +16,9 @@ from vine_plan.models.membrane import state_violations
 from vine_plan.models.objects import load_object
 from vine_plan.plan import MOTOR_RATE_HZ, load_plan
 from vine_plan.plan_check import limit_violations
-from vine_plan.planning.grasp import approach_rolls, plan_grasp
+from vine_plan.planning.grasp import MARGIN_TIE, approach_rolls, plan_grasp
 from vine_plan.planning.grasp_checks import recheck_grasp
+from vine_plan.planning.grasp_solve import Status
 from vine_plan.robot import AXES, default_robot, parse_robot
 
 R = default_robot()
@@ -36,7 +37,8 @@ def _cand(res, finger_set, mode):
 
 def test_checking_only_down_to_the_chosen_candidate_chooses_the_same_grasp():
     """The default plan checks the ranked NLP solutions until one passes; it chooses exactly what
-    deciding every candidate chooses, and leaves only lower-ranked solutions unchecked."""
+    deciding every candidate chooses, and leaves unchecked only lower-ranked solutions and the
+    candidates whose bound keeps them below the choice."""
     for name, full in RESULTS.items():
         lazy = plan_grasp(R, full.obj)
         assert lazy.feasible == full.feasible, name
@@ -48,7 +50,12 @@ def test_checking_only_down_to_the_chosen_candidate_chooses_the_same_grasp():
             da.pop("summary"), db.pop("summary")
             assert da == db, name
         unchecked = [c for c in lazy.candidates if not c.checked]
-        assert all(c.solution.feasible and not c.feasible for c in unchecked), name
+        # an NLP solution whose plan was not timed, or a candidate its bound left unsolved
+        untimed = [c for c in unchecked if c.solution.status is not Status.NOT_SOLVED]
+        assert all(c.solution.feasible and not c.feasible for c in untimed), name
+        for c in unchecked:
+            if c.solution.status is Status.NOT_SOLVED:
+                assert lazy.feasible and c.bound_n < (1 - MARGIN_TIE) * lazy.force.margin_n, name
         assert all(c.checked for c in full.candidates), name
 
 

@@ -62,21 +62,16 @@ class GraspNLP:
         and the two weights (use :meth:`solve`)."""
         return self._function(0)
 
-    def solve(self, x0, p, lbx, ubx, elastic: bool = False, lam=None) -> tuple[dict, dict]:
+    def solve(self, x0, p, lbx, ubx, elastic: bool = False) -> tuple[dict, dict]:
         """One IPOPT run from ``x0`` (clipped into the bounds), on the object's parameters ``p``:
         the grasp problem, or with ``elastic`` the least total violation Σ(s⁻ + s⁺) of its
         constraints g + s⁻ − s⁺ ∈ [lbg, ubg] over the same variables and bounds (a problem
-        that always has a solution: where it converges above zero, no grasp is near). ``lam``:
-        the multipliers ``(lam_x, lam_g)`` of an earlier run of the same problem to continue.
-        The answer's ``x`` and ``lam_x`` are in :attr:`variables`' layout, its ``f`` the
-        problem's own objective value (the total violation when elastic), ``slack`` the slacks;
-        and IPOPT's statistics."""
-        n, m = self.lbx.size, self.lbg.size
-        args = self.solver_args(x0, p, lbx, ubx, elastic)
-        if lam is not None:
-            args["lam_x0"] = np.concatenate([np.asarray(lam[0], float).ravel()[:n], np.zeros(2 * m)])
-            args["lam_g0"] = lam[1]
-        out = self.solver(**args)
+        that always has a solution: where it converges above zero, no grasp is near). The
+        answer's ``x`` and ``lam_x`` are in :attr:`variables`' layout, its ``f`` the problem's
+        own objective value (the total violation when elastic), ``slack`` the slacks; and
+        IPOPT's statistics."""
+        n = self.lbx.size
+        out = self.solver(**self.solver_args(x0, p, lbx, ubx, elastic))
         xa = np.asarray(out["x"]).ravel()
         answer = {
             "x": xa[:n],

@@ -413,7 +413,8 @@ class _TaskPlanner:
         return {"support_mm": support_m / MM}
 
     def _step_grasp(self, s: _Step, obj) -> dict:
-        from vine_plan.planning.grasp import build_grasp_sequence, plan_grasp
+        from vine_plan.planning.grasp import plan_grasp
+        from vine_plan.planning.grasp_sequence import build_grasp_sequence
 
         robot = self.robot
         res = plan_grasp(robot, obj, self.b.state, rolls=(0.0,))  # the base cannot be turned mid-task
