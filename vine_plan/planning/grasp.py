@@ -185,10 +185,12 @@ def _candidate_dict(c: Candidate) -> dict:
             d["condition"] = s.condition
         else:
             d["min_violation"] = float(f"{s.min_violation:.6g}")
-    if c.force is not None:
+    if c.force is not None and c.force.holds_weight:
         d["margin_n"] = round(c.force.margin_n, 4)
         if not c.checked:
             d["margin_bound_n"] = d["margin_n"]  # what it holds at most: why it was not timed
+    elif c.force is not None:  # the SOCP found no forces that hold the weight: no margin to report
+        d["force_status"] = c.force.status
     elif not c.checked:
         d["margin_bound_n"] = round(c.bound_n, 4)  # what it holds at most: why it was not solved
     if c.plan is not None:
@@ -433,11 +435,12 @@ def plan_grasp(
     if not ranked:
         counts = result.verdict_counts()
         n_held = sum(1 for c in cands if _holds(c))
-        head = (
-            f"no grasp holds {min_margin:.2f} N beyond its weight (--min-margin-n) among {n_held} that hold it: "
-            if n_held
-            else f"no feasible grasp ({counts['infeasible']} infeasible, {counts['undecided']} undecided): "
-        )
+        n_low = sum(1 for c in cands if c.solution.status is Status.NOT_SOLVED)  # bounded below the minimum
+        if n_held or n_low:
+            head = f"no grasp holds {min_margin:.2f} N beyond its weight (--min-margin-n): {n_held} solved hold less"
+            head += f", {n_low} more can hold at most less (their bound; not solved): " if n_low else ": "
+        else:
+            head = f"no feasible grasp ({counts['infeasible']} infeasible, {counts['undecided']} undecided): "
         result.why = head + " | ".join(
             f"{c.solution.finger_set}/{c.solution.mode}{_roll_tag(c.solution)}: {c.reason}" for c in cands
         )

@@ -220,7 +220,7 @@ def solve_grasp_nlp(nlp: GraspNLP, prm: GraspParams, refusal=_PRECHECK) -> Grasp
                     f"{viol[worst]:.3g}"
                 )
             reason = f"no {nlp.mode} grasp with {nlp.finger_set}{_at(prm.roll_rad)}: {what}"
-            if nlp.mode == "enclosure":
+            if nlp.mode == "enclosure" and converged:  # why, where a verdict was reached (not when undecided)
                 _, fg = finger_geom(nlp.robot, nlp.finger_set)
                 tight = closing_configurations(fg, nlp.upper("bend"), prm, slack_m=1e-3)
                 if tight.with_crossing and not tight.without_crossing:
