@@ -84,6 +84,8 @@ def test_prefer_time_takes_the_shortest_plan_that_holds_the_minimum(results):
     assert fast.plan.duration_s == pytest.approx(min(c.plan.duration_s for c in ok))
     strict = plan_grasp(ROBOT, obj, prefer="time", min_margin_n=1e3)
     assert not strict.feasible and "--min-margin-n" in strict.why
+    n_low = sum(1 for c in strict.candidates if c.solution.status is Status.NOT_SOLVED)
+    assert n_low and f"{n_low} more can hold at most less" in strict.why  # not counted as infeasible
 
 
 def test_an_object_out_of_reach_is_refused_by_the_reach_precheck():
@@ -185,3 +187,16 @@ def test_a_grasp_left_unchecked_could_not_have_been_chosen(results, capsys):
         k = key[(c["finger_set"], c["mode"], c["approach_roll_deg"])]
         if c["status"] == "unchecked" and "margin_n" not in c and "margin_n" in k:
             assert k["margin_n"] <= c["margin_bound_n"] + 1e-4
+
+
+def test_a_failed_force_check_reports_no_margin():
+    """A candidate whose contact forces cannot hold the weight has no margin in --json (not a
+    certified 0 N), but the SOCP's status."""
+    from vine_plan.planning.forces import ForceCheck
+    from vine_plan.planning.grasp import Candidate, _candidate_dict
+    from vine_plan.planning.grasp_solve import GraspSolution
+
+    sol = GraspSolution("fingers_120", "fingertip", Status.OPTIMAL)
+    c = Candidate(sol, None, force=ForceCheck(False, 0.0, "infeasible", 1.0))
+    d = _candidate_dict(c)
+    assert "margin_n" not in d and d["force_status"] == "infeasible" and d["status"] == "undecided"
