@@ -224,12 +224,12 @@ def test_ipm_underflow_when_records_stop(bus, motion):
     assert _until(lambda: all(EMCY_IPM_UNDERFLOW in e for e in host.emcy()))
 
 
-def test_ipm_bit4_cleared_holds_and_quick_stop_ramps(bus, motion):
+def test_ipm_bit4_cleared_holds_and_quick_stop_ramps(bus, motion, robot):
     """Mid-motion, clearing controlword bit 4 holds the demand (the FIFO keeps its records); a quick
     stop while interpolating ramps down at 0x6085 over several periods and clears the FIFO."""
     sim, host = bus()
     host.ipm()
-    host.write(0x6085, 40_000)  # [counts/s²]: about 0.2 s from the motion's top speed
+    host.write(0x6085, round(40_000 * 60 / robot.counts_per_rev))  # 40 000 counts/s² in rpm/s: ~0.2 s to stop
     host.write(0x605A, 6)  # ramp, then stay in QUICK STOP ACTIVE
     host.send_records(motion, range(len(motion)))
     host.write(0x6040, CW_IPM_ENABLE)

@@ -118,7 +118,9 @@ def test_safety_objects_written_and_read_back(bus, robot):
     for axis, d in enumerate(sim.drives):
         assert d.consumer() == (0x7F, 3 * robot.canopen.heartbeat_ms / 1000)
         assert d.get(0x6007, "<h") == 3 and d.get(0x605A, "<h") == 6
-        assert d.get(0x6085, "<I") == round(robot.acceleration_m_s2[axis] * cpm[axis])
+        # the EPOS2's unit: rpm/s of the motor shaft, the axis's acceleration limit converted
+        rpm_s = robot.acceleration_m_s2[axis] * cpm[axis] * 60 / robot.counts_per_rev
+        assert d.get(0x6085, "<I") == int(np.rint(rpm_s)) and 1_000 < rpm_s < 100_000
         assert d.get(0x6065, "<I") == round(3e-3 * cpm[axis])
     assert all(vendor == 0xFB for vendor, _ in be.identity)
 
@@ -171,6 +173,29 @@ def test_quick_stop_decelerates_at_6085(bus, robot, short_plan):
     stop = int(np.argmax(v <= 2))
     assert stop >= 5  # several periods, not one
     assert np.all(np.diff(v[: stop + 1]) >= -1.3 * dv_max - 2)  # never faster than the deceleration
+
+
+def test_a_deceleration_written_in_counts_would_stop_abruptly(bus, robot, short_plan):
+    """The simulated drives read 0x6085 in rpm/s as an EPOS2 does: the acceleration limit written
+    in counts/s² (what the backend once wrote) is 68x too large there, and the drive brakes as hard
+    as its motor follows, several times faster than the axis may decelerate: the ramp test above
+    would catch it."""
+    be, sim = bus(drive_mode="position")
+    be.connect()
+    for axis, d in enumerate(sim.drives):
+        d.set(0x6085, round(robot.acceleration_m_s2[axis] * robot.counts_per_m[axis]), "<I")
+    counts = short_plan.motor_counts
+    k = int(np.argmax(np.abs(np.diff(counts[:, 0]))))
+    _stream(be, sim, counts[: k + 1])
+    be.quick_stop()
+    assert be.confirm_stop(timeout_s=3.0).standstill_confirmed
+    hist = list(sim.history)
+    i0 = next(i for i, h in enumerate(hist) if h[2][0] == "QUICK STOP ACTIVE")
+    v = np.abs(np.diff(np.array([h[1][0] for h in hist[i0 - 2 :]], float)))
+    dv_max = robot.acceleration_m_s2[0] * robot.counts_per_m[0] * MOTOR_DT**2
+    stop = int(np.argmax(v <= 2))
+    assert v[0] > 10 * dv_max  # it was moving fast
+    assert np.max(-np.diff(v[: stop + 1])) > 3 * dv_max  # braking faster than the axis may
 
 
 def test_nmt_stop_shows_within_three_syncs(bus):

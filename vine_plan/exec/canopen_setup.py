@@ -5,8 +5,9 @@ object. The steps, in order:
 
 - :func:`configure_safety`: identity 0x1018 (maxon's vendor ID), consumer heartbeat 0x1016
   on the host (three periods), abort-connection option 0x6007 (quick stop), quick-stop
-  option 0x605A (ramp, stay in QUICK STOP ACTIVE) and deceleration 0x6085 [counts/s²], and
-  the following-error window 0x6065.
+  option 0x605A (ramp, stay in QUICK STOP ACTIVE) and deceleration 0x6085 (in the EPOS2's
+  own unit, rpm/s of the motor shaft: :func:`quick_stop_deceleration`), and the
+  following-error window 0x6065.
 - :func:`configure_mode`: the PDOs of the drive mode. Position mode (−1): RPDO1 =
   controlword + Position Mode Setting Value 0x2062, synchronous. IPM (7): 0x60C0 = −1 (PVT),
   the buffer warning levels 0x20C4:1/2, RPDO1 = controlword (synchronous: the interpolation
@@ -37,6 +38,7 @@ from vine_plan.exec.cia402 import (
     MAXON_VENDOR_ID,
     SW_IP_MODE_ACTIVE,
 )
+from vine_plan.exec.pvt import counts_s_to_rpm
 from vine_plan.robot.spec import AXES
 from vine_plan.units import MM
 
@@ -59,6 +61,15 @@ def checked(axis: int, node, index: int, sub: int, value: int) -> None:
         )
 
 
+def quick_stop_deceleration(robot, axis: int) -> int:
+    """The quick-stop deceleration 0x6085 of an axis: its acceleration limit in the EPOS2's unit,
+    rpm/s of the motor shaft (EPOS2 Firmware Specification, 0x6083-0x6085; ETH Zurich ASL's
+    libepos converts acceleration x 2 pi / (60 transmission) to rad/s^2 the same way):
+    a [m/s^2] x counts_per_m [counts/m] x 60 / counts_per_rev [counts per motor revolution]."""
+    counts_s2 = robot.acceleration_m_s2[axis] * robot.counts_per_m[axis]
+    return max(1, int(counts_s_to_rpm(counts_s2, robot.counts_per_rev)))
+
+
 def configure_safety(be, axis: int, node) -> None:
     """Identity check, then heartbeat supervision, stop reactions and the following-error window."""
     vendor, product = node.sdo[0x1018][1].raw, node.sdo[0x1018][2].raw
@@ -72,8 +83,7 @@ def configure_safety(be, axis: int, node) -> None:
     checked(axis, node, 0x1016, 1, (HOST_NODE_ID << 16) | consumer_ms)
     checked(axis, node, 0x6007, 0, be.abort_connection_option)
     checked(axis, node, 0x605A, 0, be.quick_stop_option)
-    decel = round(be.robot.acceleration_m_s2[axis] * be.robot.counts_per_m[axis])
-    checked(axis, node, 0x6085, 0, decel)
+    checked(axis, node, 0x6085, 0, quick_stop_deceleration(be.robot, axis))
     window = round(be.following_error_window_mm * MM * be.robot.counts_per_m[axis])
     checked(axis, node, 0x6065, 0, window)
     node.sdo[0x1017].raw = be.heartbeat_ms

@@ -234,7 +234,7 @@ def drive_od(node_id: int):
         (0x1018, 4, "Serial number", node_id, "u32", 1),
         (0x6007, 0, "Abort connection option code", 1, "i16", 0),
         (0x605A, 0, "Quick stop option code", 2, "i16", 0),
-        (0x6085, 0, "Quick stop deceleration", 1_000_000, "u32", 0),
+        (0x6085, 0, "Quick stop deceleration", 10_000, "u32", 0),  # [rpm/s], the EPOS2's factory value
         (0x6040, 0, "Controlword", 0, "u16", 0),
         (0x6041, 0, "Statusword", SW["SWITCH ON DISABLED"], "u16", 0),
         (0x6060, 0, "Modes of operation", 0, "i8", 0),

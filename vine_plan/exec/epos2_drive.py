@@ -7,7 +7,8 @@ Interpolated Position Mode and homing.
 - the CiA 402 state machine from the controlword, with the quick-stop option code 0x605A
   (0-4: stop, then SWITCH ON DISABLED; 5-8: stop and stay in QUICK STOP ACTIVE, from which
   only 'enable operation' returns to OPERATION ENABLED);
-- the quick stop itself: a ramp at the quick-stop deceleration 0x6085 [counts/s²] from the
+- the quick stop itself: a ramp at the quick-stop deceleration 0x6085 (rpm/s of the motor
+  shaft, the EPOS2's unit, turned into counts/s² by the drive's encoder resolution) from the
   velocity the motor had, not a stop within one period;
 - the PDO contract of CiA 301: an RPDO or TPDO whose COB-ID (0x1400:1 / 0x1800:1) has the
   invalid bit 31 set is neither received nor sent; an RPDO is applied at the next SYNC when
@@ -67,6 +68,7 @@ from vine_plan.exec.cia402 import (
     SW_TARGET_REACHED,
 )
 from vine_plan.exec.epos2_ipm import PvtBuffer
+from vine_plan.exec.pvt import rpm_to_counts_s
 from vine_plan.planning.timing import MOTOR_DT
 
 
@@ -372,7 +374,7 @@ class SimDrive:
             if mode in (IPM_MODE, HOMING_MODE) and self.demand is not None:
                 return round(self.demand)  # not interpolating / homing: hold the demand
         if self.state == "QUICK STOP ACTIVE" and self.qs_pos is not None:
-            dec = self.get(0x6085, "<I")
+            dec = float(rpm_to_counts_s(self.get(0x6085, "<I"), self.ipm.counts_per_rev))  # rpm/s -> counts/s²
             v = self.qs_vel
             abrupt = dec <= 0 or self.qs_option in (0, 3, 4)  # coast / current or voltage limit: no ramp
             v_new = 0.0 if abrupt else (max(0.0, abs(v) - dec * dt) * (1 if v > 0 else -1))
