@@ -25,7 +25,6 @@ import logging
 import os
 import pickle
 import shutil
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -117,20 +116,15 @@ def _remove(path: Path) -> None:
 
 
 def write_atomic(path: Path, data: bytes) -> bool:
-    """Write ``data`` to ``path`` through a temporary file and a rename; False when it cannot."""
+    """Write ``data`` to ``path`` with the package's one atomic writer
+    (:func:`vine_plan.io.atomic_write_bytes`); False when it cannot (the cache is optional)."""
+    from vine_plan.errors import InvalidInputError
+    from vine_plan.io import atomic_write_bytes
+
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            _remove(Path(tmp))
-            raise
-    except OSError as e:
+        atomic_write_bytes(path, data)
+    except (OSError, InvalidInputError) as e:
         log.debug("cache: cannot write %s (%s); continuing without it", path, e)
         return False
     return True

@@ -24,7 +24,13 @@ from vine_plan.schema import Table, check_number, load_json
 
 PLAN_SCHEMA = "vine_plan.plan/1"
 MOTOR_RATE_HZ = 100
+"""Motor control rate [Hz] (paper S5.5: 100 Hz): the one definition of the control period."""
 PRESSURE_RATE_HZ = 50
+"""Pressure update rate [Hz] (paper S5.5: 50 Hz)."""
+MOTOR_DT = 1.0 / MOTOR_RATE_HZ
+"""Motor control period [s]: the plan's sample step, the executor's tick, the drives' SYNC."""
+PRESSURE_DT = 1.0 / PRESSURE_RATE_HZ
+"""Pressure update period [s]."""
 
 
 @dataclass
@@ -243,7 +249,7 @@ def plan_from_dict(d: dict, where: str = "<plan>") -> Plan:
     ms.finish()
     if not len(t) == len(counts) == len(travel):
         raise ms.error("counts", f"{len(counts)} rows", f"t_s, counts and travel_mm must have equal lengths ({len(t)})")
-    dt = 1.0 / MOTOR_RATE_HZ
+    dt = MOTOR_DT
     if abs(t[0]) > 1e-9 or (len(t) > 1 and not np.allclose(np.diff(t), dt, atol=1e-6)):
         raise ms.error("t_s", _first_off(t, dt), f"must start at 0 and step by {dt:g} s ({MOTOR_RATE_HZ} Hz)")
     if abs(t[-1] - duration) > 1e-6:
@@ -255,7 +261,7 @@ def plan_from_dict(d: dict, where: str = "<plan>") -> Plan:
     pt = _series(ps, "t_s", "s", 0, MAX_S)
     pk = _matrix(ps, "kpa", len(channels), "kPa", 0, 1e3)
     ps.finish()
-    pdt = 1.0 / PRESSURE_RATE_HZ
+    pdt = PRESSURE_DT
     if len(pt) != len(pk):
         raise ps.error("kpa", f"{len(pk)} rows", f"must have as many rows as t_s ({len(pt)})")
     if abs(pt[0]) > 1e-9 or (len(pt) > 1 and not np.allclose(np.diff(pt), pdt, atol=1e-6)):
@@ -337,7 +343,7 @@ def _check_chain(where: str, start: dict, segs: list[Segment], counts: np.ndarra
     motor setpoints pass through every segment boundary."""
     if not _same_state(start, segs[0].start):
         raise field_error(where, "segments[0].start", segs[0].start, "must equal the plan's start state")
-    dt = 1.0 / MOTOR_RATE_HZ
+    dt = MOTOR_DT
     for i, s in enumerate(segs):
         if i and not _same_state(segs[i - 1].end, s.start):
             raise field_error(where, f"segments[{i}].start", s.start, f"must equal segments[{i - 1}].end")

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from vine_plan.exec.cia402 import DRIVE_MODES
+from vine_plan.exec.config import BACKENDS, PRESSURE_POLICIES
 from vine_plan.exec.result import FAULTS
 
 
@@ -154,14 +156,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = add(sub, "run", "run", "run a plan on the digital twin, EPOS2 drives over CANopen, or dry", "robot", "json")
     run.add_argument("plan", help="plan file (JSON)")
-    run.add_argument("--backend", choices=("sim", "canopen", "dry-run"), default="sim")
+    run.add_argument("--backend", choices=BACKENDS, default="sim")
     run.add_argument("--interface", default="virtual", help="python-can interface (socketcan, pcan, kvaser, virtual)")
     run.add_argument("--channel", default="vine_plan", help="python-can channel")
     run.add_argument("--bitrate", type=count(10_000, 1_000_000), default=1_000_000)
     run.add_argument("--simulate-drives", action="store_true", help="simulated EPOS2 drives and I/O node on the bus")
     run.add_argument(
         "--drive-mode",
-        choices=("ipm", "position"),
+        choices=tuple(DRIVE_MODES),
         default="ipm",
         help="canopen: EPOS2 interpolated position mode (PVT, default) or position mode (one setpoint per SYNC)",
     )
@@ -196,7 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FAULT@SECONDS",
         help=f"drill: one of {', '.join(FAULTS)} (host-stall@SECONDS:MS freezes the loop for MS ms)",
     )
-    run.add_argument("--pressure-policy", choices=("hold", "vent"), default="hold", help="pressures after an abort")
+    run.add_argument("--pressure-policy", choices=PRESSURE_POLICIES, default="hold", help="pressures after an abort")
     run.add_argument("--seed", type=count(0, 2**32 - 1), default=0, help="twin: drift seed")
     run.add_argument("--drift-scale", type=finite, default=1.0, help="twin: scale of the calibrated drift (0: ideal)")
     run.add_argument("--fast", action="store_true", help="twin: run in virtual time instead of real time")

@@ -16,11 +16,12 @@ import numpy as np
 
 from vine_plan.exec.twin import TwinConfig, TwinPhysics
 from vine_plan.models.kinematics import TipState
+from vine_plan.plan import MOTOR_DT
 from vine_plan.robot.spec import AXES, RobotSpec
 
 STANDSTILL_SAMPLES = 5
 """Consecutive samples with unchanged positions that confirm a standstill."""
-STEP_S = 0.01
+STEP_S = MOTOR_DT
 """The period simulated backends step at while confirming a stop [s] (the motor period)."""
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from vine_plan.errors import InvalidInputError
 from vine_plan.exec.backend import Backend, DryRunBackend, RealClock, SimBackend, VirtualClock
 from vine_plan.exec.cia402 import DRIVE_MODES
+from vine_plan.exec.config import BACKENDS, PRESSURE_POLICIES
 from vine_plan.exec.executor import ExecConfig, Executor
 from vine_plan.exec.result import FAULTS
 from vine_plan.exec.resume import resume_from_state
@@ -28,11 +29,6 @@ from vine_plan.models.kinematics import TipState
 from vine_plan.plan import Plan
 from vine_plan.robot.spec import AXES, RobotSpec
 from vine_plan.units import KPA, MM
-
-BACKENDS = ("sim", "canopen", "dry-run")
-"""The backends a plan runs on."""
-PRESSURE_POLICIES = ("hold", "vent")
-"""What happens to the pressures after an abort."""
 
 
 @dataclass(frozen=True)

@@ -20,12 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from vine_plan.errors import InfeasibleError
+from vine_plan.plan import MOTOR_DT, PRESSURE_DT  # the control periods, defined once there
 from vine_plan.robot.spec import RobotSpec
 
-MOTOR_DT = 0.01
-"""Motor control period [s] (100 Hz, paper S5.5)."""
-PRESSURE_DT = 0.02
-"""Pressure update period [s] (50 Hz, paper S5.5)."""
 LINE_TOL_M = 1e-9
 """Largest deviation from the actuator-space line accepted as phase-synchronized [m]."""
 
