@@ -19,7 +19,7 @@ from vine_plan.exec.canopen import CanopenBackend
 from vine_plan.exec.config import ExecConfig
 from vine_plan.exec.epos2_sim import SimulatedDrives
 from vine_plan.exec.executor import Executor
-from vine_plan.exec.result import RunStatus
+from vine_plan.exec.result import Drill, RunStatus
 from vine_plan.exec.session import RunOptions, run_plan
 from vine_plan.exec.state import load_state
 from vine_plan.exec.twin import DriftModel, TwinConfig
@@ -48,7 +48,7 @@ def test_ipm_survives_a_200ms_host_stall_with_the_same_result(robot, grasp_plan)
     clean = run_plan(robot, grasp_plan, _opts())
     assert clean["succeeded"], clean["reason"]
     at = _fastest_time(grasp_plan)
-    stalled = run_plan(robot, grasp_plan, _opts(injections=[("host-stall:200", at)]))
+    stalled = run_plan(robot, grasp_plan, _opts(injections=[Drill("host-stall", at, 200.0)]))
     assert stalled["succeeded"], stalled["reason"]
     assert stalled["drive_mode"] == "ipm" and stalled["longest_loop_gap_ms"] >= 200
     assert abs(stalled["final_tip_error_mm"] - clean["final_tip_error_mm"]) <= 0.5
@@ -58,7 +58,8 @@ def test_ipm_survives_a_200ms_host_stall_with_the_same_result(robot, grasp_plan)
 def test_position_mode_reports_a_host_stall_and_aborts(robot, short_plan):
     """In position mode the same stall is 19+ missed SYNC periods: beyond the budget the run stops,
     says why, and the drives confirm the stop."""
-    s = run_plan(robot, short_plan, _opts(drive_mode="position", sync_budget=15, injections=[("host-stall:200", 0.8)]))
+    stall = [Drill("host-stall", 0.8, 200.0)]
+    s = run_plan(robot, short_plan, _opts(drive_mode="position", sync_budget=15, injections=stall))
     assert s["status"] == RunStatus.ABORTED_BY_HOST_TIMING.value, s["reason"]
     assert "missed" in s["reason"] and s["missed_sync_periods"] >= 16 and s["t_s"] >= 0.8
     assert s["standstill_confirmed"]
@@ -69,7 +70,7 @@ def test_a_stall_at_the_start_is_a_stall_like_any_other(robot, short_plan, mode)
     """A stall in the first period (after the drives were started): IPM absorbs it and still ends at the
     plan's end; position mode counts it and stops."""
     budget = {"sync_budget": 15} if mode == "position" else {}
-    s = run_plan(robot, short_plan, _opts(drive_mode=mode, injections=[("host-stall:200", 0.0)], **budget))
+    s = run_plan(robot, short_plan, _opts(drive_mode=mode, injections=[Drill("host-stall", 0.0, 200.0)], **budget))
     if mode == "ipm":
         assert s["succeeded"], s["reason"]
         goal = 0.2e-3 * robot.counts_per_m

@@ -1,11 +1,12 @@
 """run_plan: the run assembled from options (backend, clock, resume, executor, clean-up) and its summary."""
 
+import math
 import uuid
 
 import pytest
 
 from vine_plan.errors import InvalidInputError
-from vine_plan.exec.result import RunResult, RunStatus
+from vine_plan.exec.result import Drill, RunResult, RunStatus
 from vine_plan.exec.session import RunOptions, run_plan
 from vine_plan.exec.state import load_state
 from vine_plan.exec.telemetry import read_log
@@ -99,8 +100,9 @@ def test_canopen_with_simulated_drives(robot, short_plan):
         (RunOptions(injections=[("drive-fault", 1000.0)]), "after the end of the plan to run"),
         (RunOptions(backend="sim", power_cycled=True), "--power-cycled needs --backend canopen --simulate-drives"),
         (RunOptions(backend="canopen", closed_loop=True), "--closed-loop needs --drive-mode position"),
-        (RunOptions(injections=[("host-stall:0", 1.0)]), "host-stall@SECONDS:MS with MS from 1 to 10000"),
-        (RunOptions(injections=[("host-stall:abc", 1.0)]), "host-stall@SECONDS:MS with MS from 1 to 10000"),
+        (RunOptions(injections=[Drill("host-stall", 1.0, 0.0)]), "host-stall@SECONDS:MS with MS from 1 to 10000"),
+        (RunOptions(injections=[Drill("host-stall", 1.0, math.nan)]), "host-stall@SECONDS:MS with MS from 1 to 10000"),
+        (RunOptions(injections=[("host-stall", 1.0)]), "host-stall@SECONDS:MS with MS from 1 to 10000"),
     ],
     ids=[
         "inject-dry-run",
@@ -122,7 +124,8 @@ def test_canopen_with_simulated_drives(robot, short_plan):
         "power-cycle-sim",
         "closed-loop-ipm",
         "stall-zero",
-        "stall-text",
+        "stall-nan",
+        "stall-missing",
     ],
 )
 def test_option_errors(robot, short_plan, options, message):
@@ -139,7 +142,38 @@ def test_resume_without_a_state_file_on_disk_is_refused(robot, short_plan, tmp_p
 
 
 def test_injections_that_are_not_pairs_are_refused():
-    """RunOptions refuses injections that are not (fault, seconds) pairs, and stores them as a tuple."""
-    with pytest.raises(InvalidInputError, match="must be \\(fault, seconds\\) pairs"):
+    """RunOptions refuses injections that are neither drills nor (fault, seconds) pairs, and stores
+    them as a tuple of drills."""
+    with pytest.raises(InvalidInputError, match="must be drills or \\(fault, seconds\\) pairs"):
         RunOptions(injections=[("drive-fault", "soon")])
-    assert RunOptions(injections=[["drive-fault", 2]]).injections == (("drive-fault", 2.0),)
+    assert RunOptions(injections=[["drive-fault", 2]]).injections == (Drill("drive-fault", 2.0),)
+
+
+@pytest.mark.parametrize(
+    ("item", "drill"),
+    [
+        ("drive-fault@2.5", Drill("drive-fault", 2.5)),
+        ("host-stall@0.8:200", Drill("host-stall", 0.8, 200.0)),
+        ("operator-stop@0", Drill("operator-stop", 0.0)),
+    ],
+)
+def test_a_drill_is_parsed_into_its_fields(item, drill):
+    """--inject FAULT@SECONDS[:MS] becomes a structured drill: the stall's length is a field, not
+    part of the fault's name."""
+    assert Drill.parse(item) == drill
+
+
+@pytest.mark.parametrize(
+    ("item", "message"),
+    [
+        ("meteor@1", "fault must be one of"),
+        ("drive-fault@soon", "give the time as FAULT@SECONDS"),
+        ("drive-fault@-1", "finite number from 0 to 1e6"),
+        ("host-stall@1", "host-stall@SECONDS:MS with MS from 1 to 10000"),
+        ("host-stall@1:abc", "host-stall@SECONDS:MS with MS from 1 to 10000"),
+        ("host-stall@1:20000", "host-stall@SECONDS:MS with MS from 1 to 10000"),
+    ],
+)
+def test_a_bad_drill_is_one_line_naming_it(item, message):
+    with pytest.raises(InvalidInputError, match=message.replace("(", "\\(")):
+        Drill.parse(item)

@@ -7,7 +7,6 @@ domain logic of their own. A failure is raised as a :class:`VinePlanError`.
 
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 
@@ -348,27 +347,10 @@ def deliver(args) -> Result:
 # Execution.
 
 
-def _parse_inject(items) -> list[tuple[str, float]]:
-    from vine_plan.exec.result import FAULTS
+def _parse_inject(items) -> list:
+    from vine_plan.exec.result import Drill
 
-    out = []
-    for item in items or []:
-        fault, _, at = item.partition("@")
-        if fault not in FAULTS:
-            raise InvalidInputError(f"--inject {item!r}: fault must be one of {', '.join(FAULTS)}")
-        if fault == "host-stall":
-            at, _, ms = at.partition(":")
-            fault = f"host-stall:{ms}"
-        try:
-            t = float(at)
-        except ValueError:
-            raise InvalidInputError(
-                f"--inject {item!r}: give the time as FAULT@SECONDS, e.g. drive-fault@2.5"
-            ) from None
-        if not math.isfinite(t) or not 0 <= t <= 1e6:
-            raise InvalidInputError(f"--inject {item!r}: the time must be a finite number from 0 to 1e6 [s]")
-        out.append((fault, t))
-    return out
+    return [Drill.parse(item) for item in items or []]
 
 
 def run(args) -> Result:

@@ -15,7 +15,7 @@ vented by policy, then the drives must confirm the stop (:meth:`Backend.confirm_
 before the state is saved and the caller may close. Any exception inside the loop
 quick-stops the same way (status ``aborted_by_error``) and is re-raised. At the end, the
 goal tolerance must be met within a settling time and the axes seen at rest. The drill
-``host-stall:MS`` freezes the loop for MS milliseconds.
+``host-stall`` freezes the loop for its :attr:`~vine_plan.exec.result.Drill.stall_ms`.
 
 After each segment the state is saved atomically, progress counted against the original
 plan (its id and segment index); with a tip measurement source and ``closed_loop``, the
@@ -40,7 +40,7 @@ from vine_plan.errors import InvalidInputError
 from vine_plan.exec.backend import STANDSTILL_SAMPLES, Backend, RealClock
 from vine_plan.exec.closed_loop import correction
 from vine_plan.exec.config import ExecConfig
-from vine_plan.exec.result import InjectedException, RunResult, RunStatus
+from vine_plan.exec.result import Drill, InjectedException, RunResult, RunStatus
 from vine_plan.exec.resume import interrupted_segment, plan_id, retime_rest, state_mismatch
 from vine_plan.exec.state import save_state, state_record
 from vine_plan.exec.telemetry import Telemetry
@@ -97,7 +97,7 @@ class Executor:
         self.state_path = state_path
         self.stop_requested = False
         self._stopped: _Stop | None = None
-        self.injections: list[tuple[str, float]] = []
+        self.injections: list[Drill] = []
         self.tip_source = None
         """Optional callable returning (t, tip (3,), zeta) for closed loop; default: the backend's tracker."""
         self._planned_end: TipState | None = None
@@ -239,7 +239,8 @@ class Executor:
         seg_end = [round((s.t_start_s + s.duration_s) / MOTOR_DT) for s in plan.segments]
         channels = plan.pressure_channels
         offset = np.zeros(5, dtype=np.int64)
-        injections = sorted(self.injections, key=lambda x: x[1])
+        drills = (d if isinstance(d, Drill) else Drill(*d) for d in self.injections)  # (fault, s) pairs too
+        injections = sorted(drills, key=lambda d: d.at_s)
         self.injections = []  # consumed: a resume does not repeat them
         be.start_motion(counts)
         t0 = self.clock.now()
@@ -278,15 +279,16 @@ class Executor:
             if late_ms > cfg.late_threshold_ms:
                 res.late_ticks += 1
             elapsed = pr.elapsed = self.clock.now() - t0
-            while injections and injections[0][1] <= elapsed:
-                fault, _at = injections.pop(0)
+            while injections and injections[0].at_s <= elapsed:
+                drill = injections.pop(0)
+                fault = drill.fault
                 self.log.write({"type": "event", "event": "inject", "fault": fault, "t_s": round(elapsed, 4)})
                 if fault == "operator-stop":
                     self.stop_requested = True
                 elif fault == "exception":
                     raise InjectedException(f"drill: internal exception injected at {elapsed:.2f} s")
-                elif fault.startswith("host-stall"):  # the loop freezes once this period is sent
-                    stall_s += float(fault.partition(":")[2]) / 1e3
+                elif fault == "host-stall":  # the loop freezes once this period is sent
+                    stall_s += drill.stall_ms / 1e3
                 else:
                     be.inject(fault)
             k = pr.k

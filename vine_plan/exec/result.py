@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import NamedTuple
 
 import numpy as np
 
+from vine_plan.errors import InvalidInputError
 from vine_plan.robot.spec import AXES
 
 FAULTS = (
@@ -21,8 +24,61 @@ FAULTS = (
     "host-stall",
 )
 """The faults a drill may inject into a run (``operator-stop`` and ``exception`` the executor
-performs itself; the others the backend). ``host-stall`` takes a duration, ``host-stall:MS``:
-the streaming loop freezes for MS milliseconds, as a host that stalls."""
+performs itself; the others the backend). ``host-stall`` takes a duration (:attr:`Drill.stall_ms`):
+the streaming loop freezes that long, as a host that stalls."""
+STALL_MS = (1.0, 10_000.0)
+"""The range a host stall may last [ms]."""
+
+
+class Drill(NamedTuple):
+    """One fault a drill injects into a run."""
+
+    fault: str
+    """One of :data:`FAULTS`."""
+    at_s: float
+    """When, from the run's start [s]."""
+    stall_ms: float = 0.0
+    """``host-stall``: how long the streaming loop freezes [ms] (within :data:`STALL_MS`)."""
+
+    @classmethod
+    def parse(cls, item: str) -> Drill:
+        """From the command line's ``FAULT@SECONDS`` (``host-stall@SECONDS:MS``); a one-line
+        :class:`~vine_plan.errors.InvalidInputError` names what is wrong."""
+        fault, _, at = item.partition("@")
+        if fault not in FAULTS:
+            raise InvalidInputError(f"--inject {item!r}: fault must be one of {', '.join(FAULTS)}")
+        at, _, ms = at.partition(":") if fault == "host-stall" else (at, "", "")
+        try:
+            t = float(at)
+        except ValueError:
+            raise InvalidInputError(
+                f"--inject {item!r}: give the time as FAULT@SECONDS, e.g. drive-fault@2.5"
+            ) from None
+        if not math.isfinite(t) or not 0 <= t <= 1e6:
+            raise InvalidInputError(f"--inject {item!r}: the time must be a finite number from 0 to 1e6 [s]")
+        if fault != "host-stall":
+            return cls(fault, t)
+        try:
+            stall = float(ms)
+        except ValueError:
+            stall = math.nan
+        return cls(fault, t, stall).checked()
+
+    def checked(self) -> Drill:
+        """Return the drill when it is valid, else raise a one-line :class:`~vine_plan.errors.InvalidInputError`."""
+        if self.fault not in FAULTS:
+            raise InvalidInputError(f"injection {self.fault!r}: fault must be one of {', '.join(FAULTS)}")
+        if not math.isfinite(self.at_s) or self.at_s < 0:
+            raise InvalidInputError(
+                f"injection {self.fault!r} at {self.at_s!r}: the time must be a finite number >= 0 [s]"
+            )
+        lo, hi = STALL_MS
+        if self.fault == "host-stall" and not lo <= self.stall_ms <= hi:
+            raise InvalidInputError(
+                f"--inject host-stall: give the stall as host-stall@SECONDS:MS with MS from {lo:g} to {hi:g}, "
+                f"not {self.stall_ms!r}"
+            )
+        return self
 
 
 class InjectedException(RuntimeError):

@@ -21,7 +21,7 @@ from vine_plan.exec.backend import Backend, DryRunBackend, RealClock, SimBackend
 from vine_plan.exec.cia402 import DRIVE_MODES
 from vine_plan.exec.config import BACKENDS, PRESSURE_POLICIES
 from vine_plan.exec.executor import ExecConfig, Executor
-from vine_plan.exec.result import FAULTS
+from vine_plan.exec.result import Drill
 from vine_plan.exec.resume import resume_from_state
 from vine_plan.exec.state import load_state
 from vine_plan.exec.twin import DriftModel, TwinConfig
@@ -53,8 +53,9 @@ class RunOptions:
     """Continue from the state file's measured positions."""
     closed_loop: bool = False
     """Correct the tip at segment ends from the tracker."""
-    injections: Sequence[tuple[str, float]] = ()
-    """Drill faults: (fault, time [s]) pairs; stored as a tuple."""
+    injections: Sequence[Drill] = ()
+    """Drill faults (:class:`~vine_plan.exec.result.Drill`; a (fault, seconds) pair is taken as
+    one); stored as a tuple."""
     pressure_policy: str = "hold"
     """``hold`` or ``vent`` the finger pressures after an abort."""
     seed: int = 0
@@ -79,9 +80,11 @@ class RunOptions:
 
     def __post_init__(self) -> None:
         try:
-            injections = tuple((f, float(t)) for f, t in self.injections)
-        except (TypeError, ValueError):
-            raise InvalidInputError(f"injections = {self.injections!r}: must be (fault, seconds) pairs") from None
+            injections = tuple(d if isinstance(d, Drill) else Drill(str(d[0]), float(d[1])) for d in self.injections)
+        except (TypeError, ValueError, IndexError):
+            raise InvalidInputError(
+                f"injections = {self.injections!r}: must be drills or (fault, seconds) pairs"
+            ) from None
         object.__setattr__(self, "injections", injections)
 
 
@@ -92,14 +95,11 @@ def check_options(options: RunOptions) -> None:
         raise InvalidInputError(f"backend {o.backend!r}: must be one of {', '.join(BACKENDS)}")
     if o.pressure_policy not in PRESSURE_POLICIES:
         raise InvalidInputError(f"pressure policy {o.pressure_policy!r}: must be one of {', '.join(PRESSURE_POLICIES)}")
-    for fault, t in o.injections:
-        if fault.partition(":")[0] not in FAULTS:
-            raise InvalidInputError(f"injection {fault!r}: fault must be one of {', '.join(FAULTS)}")
-        if not math.isfinite(t) or t < 0:
-            raise InvalidInputError(f"injection {fault!r} at {t!r}: the time must be a finite number >= 0 [s]")
+    for drill in o.injections:
+        drill.checked()
     if o.backend == "dry-run" and o.injections:
         raise InvalidInputError("--inject needs --backend sim or canopen --simulate-drives")
-    drills = [f for f, _t in o.injections if not f.startswith("host-stall")]
+    drills = [d for d in o.injections if d.fault != "host-stall"]
     if o.backend == "canopen" and drills and not o.simulate_drives:
         raise InvalidInputError("--inject on real hardware is refused: add --simulate-drives for drills")
     if o.resume and not o.state:
@@ -128,17 +128,6 @@ def check_options(options: RunOptions) -> None:
             "--closed-loop needs --drive-mode position: in IPM the drives hold the next motion "
             "before a segment's end is measured"
         )
-    for fault, _t in o.injections:
-        if fault.startswith("host-stall"):
-            ms = fault.partition(":")[2]
-            try:
-                ok = 1 <= float(ms) <= 10_000
-            except ValueError:
-                ok = False
-            if not ok:
-                raise InvalidInputError(
-                    f"--inject host-stall: give the stall as host-stall@SECONDS:MS with MS from 1 to 10000, not {ms!r}"
-                )
 
 
 def home_counts(robot: RobotSpec, options: RunOptions, plan: Plan, counts0) -> tuple[np.ndarray | None, bool]:
@@ -244,11 +233,11 @@ def run_plan(
         point = resume_from_state(robot, plan, options.state)
         plan, counts0, start = point.plan, point.counts, point.start
         origin = {"original_id": point.plan_id, "segment_offset": point.segment_offset}
-    late = [(f, t) for f, t in options.injections if t > plan.duration_s]
+    late = [d for d in options.injections if d.at_s > plan.duration_s]
     if late:
-        f, t = late[0]
         raise InvalidInputError(
-            f"injection {f}@{t:g}: after the end of the plan to run ({plan.duration_s:.2f} s); it would never fire"
+            f"injection {late[0].fault}@{late[0].at_s:g}: after the end of the plan to run "
+            f"({plan.duration_s:.2f} s); it would never fire"
         )
     pressures = {k: v * KPA for k, v in plan.start["pressure_kpa"].items()}
     home = home_counts(robot, options, plan, counts0)
