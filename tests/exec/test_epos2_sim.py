@@ -155,10 +155,15 @@ def test_confirm_stop_mid_motion(bus, short_plan):
     assert np.abs(sim.encoder_counts() - before).max() <= 2
 
 
-def test_quick_stop_decelerates_at_6085(bus, robot, short_plan):
-    """The quick stop ramps the fastest axis down over several periods at 0x6085, not in one period."""
+def _quick_stop_speeds(bus, robot, short_plan, decel=None):
+    """Stream to the fastest point of the plan, quick-stop, and return the tail's speed per period
+    from just before the stop [counts], and the most it may drop per period at the axis's
+    acceleration limit; ``decel``: per axis, a value to put in 0x6085 first."""
     be, sim = bus(drive_mode="position")
     be.connect()
+    for axis, d in enumerate(sim.drives):
+        if decel is not None:
+            d.set(0x6085, decel[axis], "<I")
     counts = short_plan.motor_counts
     k = int(np.argmax(np.abs(np.diff(counts[:, 0]))))
     _stream(be, sim, counts[: k + 1])
@@ -166,9 +171,13 @@ def test_quick_stop_decelerates_at_6085(bus, robot, short_plan):
     assert be.confirm_stop(timeout_s=3.0).standstill_confirmed
     hist = list(sim.history)
     i0 = next(i for i, h in enumerate(hist) if h[2][0] == "QUICK STOP ACTIVE")
-    pos = np.array([h[1][0] for h in hist[i0 - 2 :]], float)
-    v = np.abs(np.diff(pos))  # counts per period
-    dv_max = robot.acceleration_m_s2[0] * robot.counts_per_m[0] * MOTOR_DT**2
+    v = np.abs(np.diff(np.array([h[1][0] for h in hist[i0 - 2 :]], float)))  # counts per period
+    return v, robot.acceleration_m_s2[0] * robot.counts_per_m[0] * MOTOR_DT**2
+
+
+def test_quick_stop_decelerates_at_6085(bus, robot, short_plan):
+    """The quick stop ramps the fastest axis down over several periods at 0x6085, not in one period."""
+    v, dv_max = _quick_stop_speeds(bus, robot, short_plan)
     assert v[0] > 10 * dv_max  # it was moving fast
     stop = int(np.argmax(v <= 2))
     assert stop >= 5  # several periods, not one
@@ -180,19 +189,8 @@ def test_a_deceleration_written_in_counts_would_stop_abruptly(bus, robot, short_
     in counts/s² (what the backend once wrote) is 68x too large there, and the drive brakes as hard
     as its motor follows, several times faster than the axis may decelerate: the ramp test above
     would catch it."""
-    be, sim = bus(drive_mode="position")
-    be.connect()
-    for axis, d in enumerate(sim.drives):
-        d.set(0x6085, round(robot.acceleration_m_s2[axis] * robot.counts_per_m[axis]), "<I")
-    counts = short_plan.motor_counts
-    k = int(np.argmax(np.abs(np.diff(counts[:, 0]))))
-    _stream(be, sim, counts[: k + 1])
-    be.quick_stop()
-    assert be.confirm_stop(timeout_s=3.0).standstill_confirmed
-    hist = list(sim.history)
-    i0 = next(i for i, h in enumerate(hist) if h[2][0] == "QUICK STOP ACTIVE")
-    v = np.abs(np.diff(np.array([h[1][0] for h in hist[i0 - 2 :]], float)))
-    dv_max = robot.acceleration_m_s2[0] * robot.counts_per_m[0] * MOTOR_DT**2
+    counts_s2 = [round(a * c) for a, c in zip(robot.acceleration_m_s2, robot.counts_per_m, strict=True)]
+    v, dv_max = _quick_stop_speeds(bus, robot, short_plan, decel=counts_s2)
     stop = int(np.argmax(v <= 2))
     assert v[0] > 10 * dv_max  # it was moving fast
     assert np.max(-np.diff(v[: stop + 1])) > 3 * dv_max  # braking faster than the axis may
