@@ -239,8 +239,7 @@ class Executor:
         seg_end = [round((s.t_start_s + s.duration_s) / MOTOR_DT) for s in plan.segments]
         channels = plan.pressure_channels
         offset = np.zeros(5, dtype=np.int64)
-        drills = (d if isinstance(d, Drill) else Drill(*d) for d in self.injections)  # (fault, s) pairs too
-        injections = sorted(drills, key=lambda d: d.at_s)
+        injections = sorted((Drill.of(d) for d in self.injections), key=lambda d: d.at_s)
         self.injections = []  # consumed: a resume does not repeat them
         be.start_motion(counts)
         t0 = self.clock.now()

@@ -41,6 +41,11 @@ class Drill(NamedTuple):
     """``host-stall``: how long the streaming loop freezes [ms] (within :data:`STALL_MS`)."""
 
     @classmethod
+    def of(cls, item) -> Drill:
+        """A drill, or one from a ``(fault, seconds)`` pair (what scripts and tests hand over)."""
+        return item if isinstance(item, Drill) else cls(str(item[0]), float(item[1]))
+
+    @classmethod
     def parse(cls, item: str) -> Drill:
         """From the command line's ``FAULT@SECONDS`` (``host-stall@SECONDS:MS``); a one-line
         :class:`~vine_plan.errors.InvalidInputError` names what is wrong."""

@@ -80,7 +80,7 @@ class RunOptions:
 
     def __post_init__(self) -> None:
         try:
-            injections = tuple(d if isinstance(d, Drill) else Drill(str(d[0]), float(d[1])) for d in self.injections)
+            injections = tuple(Drill.of(d) for d in self.injections)
         except (TypeError, ValueError, IndexError):
             raise InvalidInputError(
                 f"injections = {self.injections!r}: must be drills or (fault, seconds) pairs"

@@ -304,18 +304,18 @@ def _decide(
             out[i] = _check(robot, seens[i], sol, t)
             out[i].bound_n = bounds[i]
 
-    def leave(idx: list[int], why: str) -> None:
+    def leave(idx: list[int], why) -> None:  # why(bound) -> the reason
         for i in idx:
             nlp, prm = tasks[i]
             sol = GraspSolution(nlp.finger_set, nlp.mode, Status.NOT_SOLVED, roll_rad=prm.roll_rad)
-            out[i] = Candidate(sol, seens[i], reason=why.format(bound=bounds[i]), checked=False, bound_n=bounds[i])
+            out[i] = Candidate(sol, seens[i], reason=why(bounds[i]), checked=False, bound_n=bounds[i])
 
     open_ = [i for i, r in enumerate(refusals) if not r]
     if every:
         solve(list(range(len(tasks))))
     elif prefer == "time":
         low = [i for i in open_ if bounds[i] < min_margin]
-        leave(low, f"not solved: it holds at most {{bound:.3f}} N, below --min-margin-n {min_margin:.2f} N")
+        leave(low, lambda b: f"not solved: it holds at most {b:.3f} N, below --min-margin-n {min_margin:.2f} N")
         solve([i for i in range(len(tasks)) if i not in low])
     else:
         first = [i for i in range(len(tasks)) if refusals[i] or math.isinf(bounds[i])]
@@ -330,8 +330,10 @@ def _decide(
         low = [i for i in rest if bounds[i] < (1.0 - MARGIN_TIE) * best]
         leave(
             low,
-            f"not solved: it holds at most {{bound:.3f}} N (its fingertips' torsion), below {1 - MARGIN_TIE:.0%} "
-            f"of the {best:.2f} N a feasible grasp holds, so it cannot be chosen",
+            lambda b: (
+                f"not solved: it holds at most {b:.3f} N (its fingertips' torsion), below "
+                f"{1 - MARGIN_TIE:.0%} of the {best:.2f} N a feasible grasp holds, so it cannot be chosen"
+            ),
         )
         solve([i for i in rest if i not in low])
     return out

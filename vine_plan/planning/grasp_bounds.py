@@ -59,8 +59,8 @@ def _normal_limit(robot: RobotSpec, finger_set: str, max_bend_rad: float) -> flo
     channel = robot.pressure[robot.tool(finger_set).pressure_channel]
     pf = np.linspace(min(channel.min_pa, design.max_pressure_pa), design.max_pressure_pa, _GRID)
     pb = np.linspace(*pressure_range(robot, "body"), _GRID)
-    m_block = max(float(blocking_moment(design, p)) for p in pf)
-    k_rot = max(float(pivot_stiffness(robot, design, b, p)) for b in pb for p in pf)
+    m_block = float(np.max(blocking_moment(design, pf)))  # the laws take arrays: one grid, not 1681 calls
+    k_rot = float(np.max(pivot_stiffness(robot, design, pb[:, None], pf[None, :])))
     bend = np.linspace(0.0, max_bend_rad, _GRID)[:, None]
     toroid = np.linspace(0.0, math.pi, _GRID)[None, :]
     tx, ty, _ = finger_point(fg, toroid, bend, 1.0)

@@ -22,7 +22,6 @@ import os
 
 from vine_plan.planning.grasp_nlp import GraspNLP
 from vine_plan.planning.grasp_params import GraspParams
-from vine_plan.planning.grasp_seed import precheck
 from vine_plan.planning.grasp_solve import GraspSolution, solve_grasp_nlp
 
 _JOBS: int | None = None
@@ -79,11 +78,11 @@ def _solve(i: int) -> GraspSolution:
     return solve_grasp_nlp(nlp, prm, reason)
 
 
-def solve_many(tasks: list[tuple[GraspNLP, GraspParams]], refusals: list | None = None) -> list[GraspSolution]:
+def solve_many(tasks: list[tuple[GraspNLP, GraspParams]], refusals: list) -> list[GraspSolution]:
     """Every candidate's answer, in order, the NLPs on :func:`jobs` processes. ``refusals``: per
-    task, its precheck's answer (a refusal, or None: it goes to the NLP); None: the prechecks run here."""
+    task, its precheck's answer (a refusal, or None: it goes to the NLP)."""
     global _TASKS
-    reasons = [precheck(nlp, prm) for nlp, prm in tasks] if refusals is None else list(refusals)
+    reasons = list(refusals)
     todo = [i for i, r in enumerate(reasons) if not r]
     n = min(jobs(), len(todo))
     if n < 2 or not _can_fork():
