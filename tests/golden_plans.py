@@ -3,6 +3,10 @@
 ``python -m tests.golden_plans`` records them into ``tests/data/golden_plans/`` (gzip JSON): run
 it only when a change of the plans is intended, and say so in the commit. The test beside it
 plans every problem again and compares the file byte for byte.
+
+The recorded files are of schema ``vine_plan.plan/1`` (before the typed steps and scene of
+schema 2). :func:`as_schema_1` writes a schema 2 file's text as schema 1 would have, so the
+comparison stays byte for byte across the format bump.
 """
 
 from __future__ import annotations
@@ -56,7 +60,22 @@ def plan_text(problem: Path) -> str | None:
         return None
     if plan is None:
         return None
-    return canonical(json.dumps(plan.to_dict(), allow_nan=False, separators=(",", ":")))
+    return json.dumps(plan.to_dict(), allow_nan=False, separators=(",", ":"))
+
+
+def as_schema_1(text: str) -> str:
+    """A schema 2 plan file's text as schema 1 wrote it: no scene, a task segment's kind
+    ``step N (kind)``, a delivery's ``deliver <payload>`` (the note's first word)."""
+    d = json.loads(text)
+    d["schema"] = "vine_plan.plan/1"
+    d.pop("scene", None)
+    for s in d["segments"]:
+        step = s.pop("step", None)
+        if step is not None:
+            s["kind"] = f"step {step['index']} ({step['kind']})"
+        elif s["kind"] == "deliver":
+            s["kind"] = "deliver " + s["note"].split(" ", 1)[0]
+    return json.dumps(d, allow_nan=False, separators=(",", ":"))
 
 
 def canonical(text: str) -> str:
@@ -100,7 +119,7 @@ def record() -> None:
     GOLDEN.mkdir(parents=True, exist_ok=True)
     for p in problem_files():
         text = plan_text(p)
-        body = REFUSED if text is None else text
+        body = REFUSED if text is None else canonical(as_schema_1(text))
         golden_path(p).write_bytes(gzip.compress(body.encode(), mtime=0))
         print(p.relative_to(ROOT), "refused" if text is None else f"{len(body)} bytes")
 

@@ -41,7 +41,7 @@ def test_paper_two_payload_delivery_plans_and_runs_on_the_twin():
     s = schedule(R, prob)
     assert s.optimal and s.order in (["left", "right"], ["right", "left"])
     start = prob.start
-    pressures = {k: v * 1e3 for k, v in s.plan.start["pressure_kpa"].items()}
+    pressures = dict(s.plan.start_pressure_pa)
     be = SimBackend(R, start, s.plan.motor_counts[0], pressures)
     res = Executor(R, be, clock=VirtualClock()).run(s.plan)
     assert res.succeeded, res.reason
@@ -71,15 +71,15 @@ def test_fifo_and_no_early_release_on_the_sampled_trajectory(seed):
     assert mats == sorted(mats, reverse=True)  # nearest the opening first
     opening = -R.torus_length_m / 2
     for k, seg in enumerate(s.plan.segments):
-        z0, z1 = seg.start["zeta_mm"] * MM, seg.end["zeta_mm"] * MM
+        z0, z1 = seg.start.state.zeta_m, seg.end.state.zeta_m
         assert z1 + prob.payloads[k].material_m > opening  # released at the end
         if k + 1 < len(prob.payloads):
             i0, i1 = round(seg.t_start_s / 0.01), round((seg.t_start_s + seg.duration_s) / 0.01)
-            tr = s.plan.motor_travel_mm[i0 : i1 + 1] * MM
+            tr = s.plan.motor_travel_m[i0 : i1 + 1]
             drift = 0.5 * (tr[:, 0] - tr[:, 1:].mean(axis=1))
             zeta = z0 + (drift - drift[0])  # every material point drifts by ½(d_tail − mean d_W)
             assert np.all(zeta + prob.payloads[k + 1].material_m < opening)
-        assert seg.end["zeta_mm"] * MM == pytest.approx(release_zeta(R, prob.payloads[k]), abs=1e-6)
+        assert seg.end.state.zeta_m == pytest.approx(release_zeta(R, prob.payloads[k]), abs=1e-6)
 
 
 def test_heuristic_is_within_its_bound_and_near_the_exact_answer():

@@ -11,15 +11,15 @@ import pytest
 from tests.lazy import LazyMap
 from vine_plan.cli import main
 from vine_plan.errors import InvalidInputError
-from vine_plan.models.kinematics import TipState, encoder_counts, travel_to_counts
+from vine_plan.models.kinematics import encoder_counts, travel_to_counts
 from vine_plan.models.membrane import state_violations
 from vine_plan.models.objects import load_object
 from vine_plan.plan import MOTOR_RATE_HZ, load_plan
-from vine_plan.plan_check import limit_violations
+from vine_plan.plan.check import limit_violations
 from vine_plan.planning.grasp import MARGIN_TIE, approach_rolls, plan_grasp
 from vine_plan.planning.grasp_checks import recheck_grasp
 from vine_plan.planning.grasp_solve import Status
-from vine_plan.robot import AXES, default_robot, parse_robot
+from vine_plan.robot import default_robot, parse_robot
 
 R = default_robot()
 PROBLEMS = sorted(Path("problems/grasp").glob("*.toml"))
@@ -147,14 +147,14 @@ def test_feasible_plans_satisfy_every_claim(name):
     assert recheck_grasp(R, res.chosen.obj, res.chosen.solution) == []
     assert limit_violations(plan, R) == []
     dt = 1.0 / MOTOR_RATE_HZ
-    x = plan.motor_travel_mm * 1e-3
+    x = plan.motor_travel_m
     assert np.all(np.abs(np.diff(x, 2, axis=0)) / dt**2 <= np.array(R.acceleration_m_s2) * (1 + 1e-6) + 1e-6)
     assert np.all(np.abs(np.diff(x, 3, axis=0)) / dt**3 <= np.array(R.jerk_m_s3) * (1 + 1e-6) + 1e-3)
     assert (plan.motor_counts == travel_to_counts(R, x)).all()
     for seg in plan.segments:
-        end = TipState(np.array(seg.end["tip_mm"]) * 1e-3, seg.end["zeta_mm"] * 1e-3)
+        end = seg.end.state
         assert state_violations(R, end) == [], seg.kind
-        assert [seg.end["counts"][a] for a in AXES] == encoder_counts(R, end).tolist()
+        assert list(seg.end.counts) == encoder_counts(R, end).tolist()
         i0 = round(seg.t_start_s / dt)
         i1 = round((seg.t_start_s + seg.duration_s) / dt)
         piece = x[i0 : i1 + 1]
@@ -174,8 +174,8 @@ def test_fingers_inflate_only_once_seated():
     kinds = [s.kind for s in plan.segments]
     assert kinds.index("advance") < kinds.index("inflate") < kinds.index("carry") < kinds.index("release")
     before = plan.pressure_t_s < inflate.t_start_s - 1e-9
-    assert np.all(plan.pressure_kpa[before, j] == 0)
-    assert plan.pressure_kpa[:, j].max() == pytest.approx(res.chosen.solution.finger_pressure_pa / 1e3, rel=1e-6)
+    assert np.all(plan.pressure_pa[before, j] == 0)
+    assert plan.pressure_pa[:, j].max() == pytest.approx(res.chosen.solution.finger_pressure_pa, rel=1e-6)
 
 
 def test_plan_file_round_trips_and_refuses_another_robot(tmp_path):

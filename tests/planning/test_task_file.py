@@ -18,7 +18,6 @@ from vine_plan.models.camera import view_direction
 from vine_plan.models.kinematics import TipState
 from vine_plan.planning.task_file import load_and_plan_task, plan_task
 from vine_plan.robot import default_robot
-from vine_plan.units import MM
 
 R = default_robot()
 TASKS = sorted(p for p in Path("problems/tasks").glob("*.toml") if not p.name.startswith("robot_"))
@@ -26,8 +25,7 @@ FEASIBLE = [p for p in TASKS if p.stem != "bracing_unsupported"]
 
 
 def _run(robot, plan, closed=False):
-    start = TipState(np.array(plan.start["tip_mm"]) * 1e-3, plan.start["zeta_mm"] * 1e-3)
-    pressures = {k: v * 1e3 for k, v in plan.start["pressure_kpa"].items()}
+    start, pressures = plan.start.state, dict(plan.start_pressure_pa)
     be = SimBackend(robot, start, plan.motor_counts[0], pressures, TwinConfig(drift=DriftModel(seed=1)))
     ex = Executor(robot, be, ExecConfig(closed_loop=closed), clock=VirtualClock())
     return ex.run(plan), ex
@@ -60,7 +58,7 @@ def test_bracing_reaches_110_cm_and_the_unbraced_extension_is_refused():
         load_and_plan_task("problems/tasks/bracing_unsupported.toml")
     assert "unsupported span" in str(e.value) and "brace" in str(e.value)
     _, res = load_and_plan_task("problems/tasks/bracing.toml")
-    assert res.plan.segments[-1].end["tip_mm"][2] >= 1090
+    assert res.plan.segments[-1].end.state.tip_m[2] >= 1.090
     assert any(s.get("support_mm") for s in res.steps)
 
 
@@ -68,18 +66,16 @@ def test_pan_covers_the_torus_with_the_tip_held_within_1_mm():
     """The camera's toroid angle sweeps 0–180°; on the twin (closed loop) the tip stays within
     1 mm of where the pan started at every pan waypoint."""
     robot, res = load_and_plan_task("problems/tasks/pipe_inspection.toml")
-    pans = [i for i, s in enumerate(res.plan.segments) if "(pan)" in s.kind]
+    pans = [i for i, s in enumerate(res.plan.segments) if s.step and s.step.kind == "pan"]
     tool = robot.tool("camera_1")
     angles = [
-        math.degrees(
-            math.pi / 2 + (res.plan.segments[i].end["zeta_mm"] * 1e-3 + tool.material_m) / robot.torus_radius_m
-        )
+        math.degrees(math.pi / 2 + (res.plan.segments[i].end.state.zeta_m + tool.material_m) / robot.torus_radius_m)
         for i in pans
     ]
     assert min(angles) == pytest.approx(0.0, abs=1e-6) and max(angles) == pytest.approx(180.0, abs=1e-6)
     result, ex = _run(robot, res.plan, closed=True)
     assert result.succeeded, result.reason
-    start_tip = np.array(res.plan.segments[pans[0]].start["tip_mm"]) * 1e-3
+    start_tip = np.asarray(res.plan.segments[pans[0]].start.state.tip_m)
     for i in pans:
         assert np.linalg.norm(ex.true_at_segment_end[i].tip_m - start_tip) < 1e-3
 
@@ -262,7 +258,8 @@ def test_inflating_a_finger_set_still_in_the_tail_is_infeasible():
     assert "deploy it onto the torus or the wall" in msg
     deploy = {"kind": "deploy", "tool": "fingers_120", "toroid_deg": 0}
     res = plan_task(R, _task(GROW, deploy, inflate, {"kind": "deflate", "tool": "fingers_120"}), "t.toml")
-    assert res.plan.segments[2].pressure_target_kpa["finger_a"] == 30
+    assert res.plan.segments[2].pressure_target_pa["finger_a"] == pytest.approx(30e3)
+    assert [s.kind for s in res.plan.segments] == ["move", "move", "inflate", "deflate"]
     # deflating a stowed set is harmless
     plan_task(R, _task(GROW, {"kind": "deflate", "tool": "fingers_120"}), "t.toml")
 
@@ -271,9 +268,11 @@ def test_brace_deploys_its_set_before_inflating_it():
     """A brace cycles its finger set out onto the wall before inflating it; a support beyond the
     deployed wall is refused naming the step."""
     _, res = load_and_plan_task("problems/tasks/bracing.toml")
-    brace = [s for s in res.plan.segments if "(brace)" in s.kind]
-    assert brace[0].tools_zeta_mm["fingers_70"] > R.torus_length_m / 2 / MM
-    assert brace[1].pressure_target_kpa["finger_b"] == 50
+    brace = [s for s in res.plan.segments if s.step and s.step.kind == "brace"]
+    assert [s.kind for s in brace] == ["move", "inflate"] and {s.step.index for s in brace} == {2}
+    assert brace[0].tools_zeta_m["fingers_70"] > R.torus_length_m / 2
+    assert brace[1].pressure_target_pa["finger_b"] == pytest.approx(50e3)
+    assert [(p.step, p.distance_m) for p in res.plan.scene.supports] == [(2, pytest.approx(0.48))]
     far = {"kind": "brace", "tool": "fingers_70", "support_mm": 900}
     _refused(_task(GROW, far), "step 2 (brace): the support at 900 mm is not on the deployed wall", InfeasibleError)
 

@@ -21,8 +21,8 @@ def test_the_frames_are_where_the_streamed_travel_puts_the_robot(robot, grasp_pl
     for seg in grasp_plan.segments:
         i = tl.index_at(seg.t_start_s + seg.duration_s)
         assert abs(tl.t_s[i] - (seg.t_start_s + seg.duration_s)) < 0.011
-        np.testing.assert_allclose(np.asarray(tl.states[i].tip_m) / MM, seg.end["tip_mm"], atol=0.5)
-        assert abs(tl.states[i].zeta_m / MM - seg.end["zeta_mm"]) < 0.5
+        np.testing.assert_allclose(np.asarray(tl.states[i].tip_m), seg.end.state.tip_m, atol=0.5 * MM)
+        assert abs(tl.states[i].zeta_m - seg.end.state.zeta_m) < 0.5 * MM
 
 
 def test_body_tube_runs_from_the_rollers_to_the_distal_plane_and_the_torus_wraps_the_tip(robot, grasp_plan):

@@ -24,7 +24,7 @@ def correction(robot: RobotSpec, threshold_mm: float, max_mm: float, plan: Plan,
     if meas is None:
         return None
     s = plan.segments[seg]
-    planned = TipState(np.array(s.end["tip_mm"]) * MM, s.end["zeta_mm"] * MM)
+    planned = s.end.state
     # counts are absolute (travel from home): the encoders' own estimate of the state
     travel = counts_to_travel(robot, fb.counts)
     est = forward_kinematics(robot, TipState.home(robot), travel, guess=planned).state

@@ -48,7 +48,7 @@ from vine_plan.exec.watch import Watch
 from vine_plan.exec.writer import Writer, realtime, realtime_end
 from vine_plan.models.kinematics import TipState, counts_to_travel, forward_kinematics
 from vine_plan.plan import Plan
-from vine_plan.plan_check import check_streamable
+from vine_plan.plan.check import check_streamable
 from vine_plan.planning.timing import MOTOR_DT
 from vine_plan.robot.spec import AXES, RobotSpec
 from vine_plan.units import KPA, MM
@@ -297,9 +297,7 @@ class Executor:
             else:
                 sp = counts[k] + offset
                 pk = k // 2 if k % 2 == 0 and k // 2 < len(plan.pressure_t_s) else None
-            pressures = (
-                None if pk is None else {ch: float(plan.pressure_kpa[pk, j]) * KPA for j, ch in enumerate(channels)}
-            )
+            pressures = None if pk is None else {ch: float(plan.pressure_pa[pk, j]) for j, ch in enumerate(channels)}
             watch.sent(elapsed, sp, pressures)
             be.write(sp, pressures)
             be.advance(MOTOR_DT)
@@ -474,7 +472,7 @@ class Executor:
 
     def _segment_done(self, plan: Plan, seg: int, counts, t: float) -> None:
         s = plan.segments[seg]
-        self._planned_end = TipState(np.array(s.end["tip_mm"]) * MM, s.end["zeta_mm"] * MM)
+        self._planned_end = s.end.state
         self._save(plan, seg + 1, counts, "running", t)
         self.log.write(
             {
@@ -483,6 +481,7 @@ class Executor:
                 "segment": seg,
                 "original_segment": self.segment_offset + seg,
                 "kind": s.kind,
+                **({"step": s.step.index, "step_kind": s.step.kind} if s.step else {}),
                 "t_s": round(t, 4),
             }
         )
@@ -501,9 +500,9 @@ class Executor:
         """Tip and ζ by forward kinematics of the counts; ``done`` segments of the original plan."""
         if completed > 0:
             s = plan.segments[min(completed, len(plan.segments)) - 1]
-            guess = TipState(np.array(s.end["tip_mm"]) * MM, s.end["zeta_mm"] * MM)
+            guess = s.end.state
         else:
-            guess = TipState(np.array(plan.start["tip_mm"]) * MM, plan.start["zeta_mm"] * MM)
+            guess = plan.start.state
         travel = counts_to_travel(self.robot, np.asarray(counts))
         est = forward_kinematics(self.robot, TipState.home(self.robot), travel, guess=guess).state
         save_state(self.state_path, state_record(self.robot, counts, est, done, status, t, self.plan_id))

@@ -109,17 +109,17 @@ def retime_rest(robot: RobotSpec, plan: Plan, tick: int, measured_counts) -> Pla
     m = np.asarray(measured_counts, dtype=np.int64)
     target = plan.motor_counts[end_k]
     here = counts_to_travel(robot, m)
-    motion = time_motion(robot, plan.motor_travel_mm[end_k] * MM - here)  # to the planned travel, unrounded
+    motion = time_motion(robot, plan.motor_travel_m[end_k] - here)  # to the planned travel, unrounded
     bridge_travel = here + motion.position_m
     bridge = travel_to_counts(robot, bridge_travel)
     bridge[-1] = target
     motor = np.vstack([bridge, plan.motor_counts[end_k + 1 :]])
-    travel = np.vstack([bridge_travel / MM, plan.motor_travel_mm[end_k + 1 :]])
+    travel = np.vstack([bridge_travel, plan.motor_travel_m[end_k + 1 :]])
     t = np.round(np.arange(len(motor)) * MOTOR_DT, 6)
     # pressures: hold the segment's targets during the bridge, then the plan's remaining setpoints
-    pk_end = min(end_k // 2, len(plan.pressure_kpa) - 1)
+    pk_end = min(end_k // 2, len(plan.pressure_pa) - 1)
     n_bridge_p = math.ceil(len(bridge) / 2)
-    pk = np.vstack([np.tile(plan.pressure_kpa[pk_end], (n_bridge_p, 1)), plan.pressure_kpa[pk_end + 1 :]])
+    pk = np.vstack([np.tile(plan.pressure_pa[pk_end], (n_bridge_p, 1)), plan.pressure_pa[pk_end + 1 :]])
     pt = np.round(np.arange(len(pk)) * 2 * MOTOR_DT, 6)
     shift = (end_k - (len(bridge) - 1)) * MOTOR_DT
     segs = []
@@ -132,20 +132,14 @@ def retime_rest(robot: RobotSpec, plan: Plan, tick: int, measured_counts) -> Pla
     segs.append(first)
     for s in plan.segments[seg + 1 :]:
         segs.append(replace(s, t_start_s=round(s.t_start_s - shift, 6)))
-    start = dict(plan.start)
-    start["counts"] = dict(zip(AXES, (int(v) for v in m), strict=True))
-    return Plan(
-        plan.robot_name,
-        plan.robot_hash,
-        plan.kind,
-        start,
-        segs,
-        t,
-        motor,
-        travel,
-        pt,
-        plan.pressure_channels,
-        pk,
-        plan.tip_path_mm,
-        dict(plan.summary),
+    return replace(
+        plan,
+        start=replace(plan.start, counts=tuple(int(v) for v in m)),
+        segments=segs,
+        motor_t_s=t,
+        motor_counts=motor,
+        motor_travel_m=travel,
+        pressure_t_s=pt,
+        pressure_pa=pk,
+        summary=dict(plan.summary),
     )

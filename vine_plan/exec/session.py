@@ -28,7 +28,6 @@ from vine_plan.exec.twin import DriftModel, TwinConfig
 from vine_plan.models.kinematics import TipState
 from vine_plan.plan import Plan
 from vine_plan.robot.spec import AXES, RobotSpec
-from vine_plan.units import KPA, MM
 
 
 @dataclass(frozen=True)
@@ -145,7 +144,7 @@ def home_counts(robot: RobotSpec, options: RunOptions, plan: Plan, counts0) -> t
         return np.asarray(counts0, dtype=np.int64), False
     raise InvalidInputError(
         "canopen: no state file to home the drives from; if the robot stands at the plan's start "
-        f"(tip {plan.start['tip_mm']} mm, zeta {plan.start['zeta_mm']} mm) run with --confirm-home, "
+        f"({plan.start.describe()}) run with --confirm-home, "
         "else give --state FILE from the last run"
     )
 
@@ -226,7 +225,7 @@ def run_plan(
     ``k`` of ``n``. The backend and the log are closed however the run ends.
     """
     check_options(options)
-    start = TipState(np.array(plan.start["tip_mm"]) * MM, plan.start["zeta_mm"] * MM)
+    start = plan.start.state
     counts0 = plan.motor_counts[0]
     origin: dict = {}
     if options.resume:  # the rest from where the state says; the twin starts there, not at the plan's start
@@ -239,7 +238,7 @@ def run_plan(
             f"injection {late[0].fault}@{late[0].at_s:g}: after the end of the plan to run "
             f"({plan.duration_s:.2f} s); it would never fire"
         )
-    pressures = {k: v * KPA for k, v in plan.start["pressure_kpa"].items()}
+    pressures = dict(plan.start_pressure_pa)
     home = home_counts(robot, options, plan, counts0)
     backend, clock = _backend(robot, options, start, counts0, pressures, home)
     ex = None

@@ -107,7 +107,8 @@ def phases_of(records: list[dict]) -> list[tuple[float, float, str]]:
     out, t0 = [], 0.0
     for r in records:
         if r.get("type") == "event" and r.get("event") == "segment_done":
-            out.append((t0, float(r["t_s"]), str(r.get("kind", ""))))
+            label = f"{r['step']} {r.get('step_kind', '')}" if r.get("step") else str(r.get("kind", ""))
+            out.append((t0, float(r["t_s"]), label))
             t0 = float(r["t_s"])
         elif r.get("type") == "summary" and r.get("segment_kind") and float(r.get("t_s", t0)) > t0:
             out.append((t0, float(r["t_s"]), f"{r['segment_kind']} (stopped)"))

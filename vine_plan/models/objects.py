@@ -99,11 +99,7 @@ class ObjectSpec:
         """Object axes e1 (cylinder axis or first box edge), e2, e3 as rows, base frame."""
         if self.axes is not None:
             return np.asarray(self.axes, float)
-        a = np.asarray(self.axis, float)
-        ref = np.array([0.0, 0.0, 1.0]) if abs(a[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-        b = np.cross(ref, a)
-        b /= np.linalg.norm(b)
-        return np.stack([a, b, np.cross(a, b)])
+        return frame_of_axis(self.axis)
 
     def half_width_m(self, direction) -> float:
         """Half the object's extent along a unit direction (support function) [m]."""
@@ -136,6 +132,16 @@ GRASP_EXPECTED: tuple[tuple[str, type], ...] = (
 )
 """The expectations a grasp problem may state (checked by ``vine-plan bench``): whether it is
 feasible, the chosen mode and set, per-mode reasons, and per candidate ``<finger set>/<mode>``."""
+
+
+def frame_of_axis(axis) -> np.ndarray:
+    """The axes (rows) of an object given only its first axis: e1 = axis, e2 ⟂ it and the
+    vertical (or x when the axis is near vertical), e3 = e1 × e2."""
+    a = np.asarray(axis, float)
+    ref = np.array([0.0, 0.0, 1.0]) if abs(a[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    b = np.cross(ref, a)
+    b /= np.linalg.norm(b)
+    return np.stack([a, b, np.cross(a, b)])
 
 
 def parse_object(d: dict, where: str = "<object>") -> ObjectSpec:

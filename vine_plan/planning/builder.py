@@ -17,22 +17,23 @@ from vine_plan.errors import InfeasibleError
 from vine_plan.models.body import default_body_pressure
 from vine_plan.models.kinematics import TipState, ik_travel, travel_to_counts
 from vine_plan.models.membrane import feasible_mask, state_violations, tool_offsets
-from vine_plan.plan import Plan, Segment
+from vine_plan.plan import SEGMENT_KINDS, Plan, PlanState, Segment, StepRef
+from vine_plan.plan.scene import Scene
 from vine_plan.planning.timing import MOTOR_DT, PRESSURE_DT, Motion, ramp_duration, ramp_value, time_motion
-from vine_plan.robot.spec import AXES, RobotSpec
-from vine_plan.units import KPA, MM
+from vine_plan.robot.spec import RobotSpec
+from vine_plan.units import KPA
 
 CHECK_POINTS = 6
 """States checked inside each motion segment (besides its ends)."""
 
 
-def _state_dict(robot: RobotSpec, state: TipState, travel_home_m: np.ndarray) -> dict:
-    counts = travel_to_counts(robot, travel_home_m)
-    return {
-        "tip_mm": np.round(state.tip_m / MM, 6).tolist(),
-        "zeta_mm": round(state.zeta_m / MM, 6),
-        "counts": dict(zip(AXES, (int(c) for c in counts), strict=True)),
-    }
+def _plan_state(robot: RobotSpec, state: TipState, travel_home_m: np.ndarray) -> PlanState:
+    return PlanState.of(state, travel_to_counts(robot, travel_home_m))
+
+
+def _label(kind: str, step: StepRef | None) -> str:
+    """How a segment is named in messages: its task step, else its kind."""
+    return step.label if step else kind
 
 
 class PlanBuilder:
@@ -88,23 +89,39 @@ class PlanBuilder:
                 longest = max(longest, ramp_duration(p0, p1, c.rate_pa_s))
         return ramps, longest
 
-    def move(self, kind: str, target: TipState, note: str = "", pressures_pa: dict[str, float] | None = None) -> Motion:
-        """A motion segment to ``target`` (with optional pressure ramps during it)."""
+    def move(
+        self,
+        kind: str,
+        target: TipState,
+        note: str = "",
+        pressures_pa: dict[str, float] | None = None,
+        step: StepRef | None = None,
+    ) -> Motion:
+        """A motion segment to ``target`` (with optional pressure ramps during it), of task ``step``."""
         target = TipState(np.asarray(target.tip_m, float).copy(), float(target.zeta_m))
-        self._check_along(kind, self.state, target)
+        self._check_along(_label(kind, step), self.state, target)
         ramps, ramp_t = self._ramps_for(pressures_pa)
         delta = ik_travel(self.robot, self.state, target.tip_m, target.zeta_m)
         motion = time_motion(self.robot, delta, min_duration_s=ramp_t)
-        self._append(kind, target, motion, ramps, note)
+        self._append(kind, target, motion, ramps, note, step)
         return motion
 
-    def hold(self, kind: str, pressures_pa: dict[str, float], note: str = "", min_duration_s: float = 0.0) -> None:
+    def hold(
+        self,
+        kind: str,
+        pressures_pa: dict[str, float],
+        note: str = "",
+        min_duration_s: float = 0.0,
+        step: StepRef | None = None,
+    ) -> None:
         """A pressure-only segment: motors hold while channels ramp to ``pressures_pa``."""
         ramps, ramp_t = self._ramps_for(pressures_pa)
         motion = time_motion(self.robot, np.zeros(5), min_duration_s=max(ramp_t, min_duration_s, MOTOR_DT))
-        self._append(kind, self.state, motion, ramps, note)
+        self._append(kind, self.state, motion, ramps, note, step)
 
-    def _append(self, kind, target, motion: Motion, ramps, note) -> None:
+    def _append(self, kind, target, motion: Motion, ramps, note, step) -> None:
+        if kind not in SEGMENT_KINDS:
+            raise ValueError(f"segment kind {kind!r}: must be one of {', '.join(SEGMENT_KINDS)}")
         start_home = self._travel_home(self.state)
         end_home = self._travel_home(target)
         for ch, (_p0, p1, _r) in ramps.items():
@@ -114,12 +131,13 @@ class PlanBuilder:
             kind=kind,
             t_start_s=round(self.t, 6),
             duration_s=round(motion.duration_s, 6),
-            start=_state_dict(self.robot, self.state, start_home),
-            end=_state_dict(self.robot, target, end_home),
-            tools_zeta_mm={k: round(v / MM, 6) for k, v in tool_offsets(self.robot, target.zeta_m).items()},
-            pressure_target_kpa={k: round(v / KPA, 6) for k, v in self.pressure.items()},
+            start=_plan_state(self.robot, self.state, start_home),
+            end=_plan_state(self.robot, target, end_home),
+            tools_zeta_m=dict(tool_offsets(self.robot, target.zeta_m)),
+            pressure_target_pa=dict(self.pressure),
             synchronization=motion.synchronization,
             note=note,
+            step=step,
         )
         self.segments.append(seg)
         if len(motion.t_s) > 1:
@@ -131,8 +149,8 @@ class PlanBuilder:
         self.t += motion.duration_s
         self.state = target
 
-    def build(self, kind: str, summary: dict | None = None) -> Plan:
-        """The finished plan."""
+    def build(self, kind: str, summary: dict | None = None, scene: Scene | None = None) -> Plan:
+        """The finished plan (``summary``: its report for people; ``scene``: what it acts on)."""
         travel = np.vstack(self._motor)
         t = np.arange(len(travel)) * MOTOR_DT
         channels = tuple(self.robot.pressure)
@@ -153,22 +171,21 @@ class PlanBuilder:
         last = pt >= bounds[-2] - 1e-9 if self._ramps else np.ones(n_p, bool)
         for j, ch in enumerate(channels):  # the final sample holds every channel's last target
             pk[last & (pt >= self.t - 1e-9), j] = current[ch]
-        tip = np.array([[tt, *(p / MM)] for tt, p in self._tip])
-        start_home = self._travel_home(self.start)
-        start = _state_dict(self.robot, self.start, start_home)
-        start["pressure_kpa"] = {k: round(v / KPA, 6) for k, v in self.start_pressure.items()}
         return Plan(
             robot_name=self.robot.name,
             robot_hash=self.robot.hash,
             kind=kind,
-            start=start,
+            start=_plan_state(self.robot, self.start, self._travel_home(self.start)),
+            start_pressure_pa=dict(self.start_pressure),
             segments=self.segments,
             motor_t_s=np.round(t, 6),
             motor_counts=travel_to_counts(self.robot, travel),
-            motor_travel_mm=travel / MM,
+            motor_travel_m=travel,
             pressure_t_s=np.round(pt, 6),
             pressure_channels=channels,
-            pressure_kpa=pk / KPA,
-            tip_path_mm=tip,
+            pressure_pa=pk,
+            tip_path_t_s=np.array([tt for tt, _ in self._tip]),
+            tip_path_m=np.array([p for _, p in self._tip]).reshape(-1, 3),
+            scene=scene or Scene(),
             summary=summary or {},
         )

@@ -30,6 +30,7 @@ from vine_plan.models.body import collapse_margin, default_body_pressure
 from vine_plan.models.kinematics import TipState, ik_travel, launch_angle, validate_tip
 from vine_plan.models.membrane import state_violations
 from vine_plan.plan import Plan
+from vine_plan.plan.scene import Scene, SceneTarget
 from vine_plan.planning.builder import PlanBuilder
 from vine_plan.planning.timing import motion_limits, ruckig_trajectory
 from vine_plan.robot.spec import RobotSpec
@@ -416,7 +417,7 @@ def build_delivery_plan(robot: RobotSpec, prob: DeliveryProblem, route: list[int
         p, t = prob.payloads[s], prob.targets[ti]
         target = TipState(t.tip_m, release_zeta(robot, p))
         before = b.state
-        motion = b.move(f"deliver {p.name}", target, f"{p.name} to {t.name}: tip and payload arrive together")
+        motion = b.move("deliver", target, f"{p.name} to {t.name}: tip and payload arrive together")
         if s + 1 < len(prob.payloads):
             nxt = prob.payloads[s + 1]
             d = ik_travel(robot, before, target.tip_m, target.zeta_m)
@@ -438,7 +439,13 @@ def build_delivery_plan(robot: RobotSpec, prob: DeliveryProblem, route: list[int
             for t in prob.targets
         ],
     }
-    return b.build("delivery", summary)
+    scene = Scene(
+        targets=tuple(
+            SceneTarget(t.name, tuple(float(v) for v in t.tip_m), float(t.tolerance_m)) for t in prob.targets
+        ),
+        order=tuple(prob.targets[i].name for i in route),
+    )
+    return b.build("delivery", summary, scene)
 
 
 def preposition(robot: RobotSpec, tool_name: str, growth_m: float, start: TipState | None = None) -> dict:

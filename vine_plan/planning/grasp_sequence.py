@@ -9,6 +9,7 @@ from vine_plan.models.kinematics import TipState
 from vine_plan.models.modes import walls_held_zeta
 from vine_plan.models.objects import ObjectSpec
 from vine_plan.plan import Plan
+from vine_plan.plan.scene import FingerPose, Scene, SceneObject, Solid
 from vine_plan.planning.builder import PlanBuilder
 from vine_plan.planning.grasp_params import LIFT_M, GraspParams
 from vine_plan.planning.grasp_solve import GraspSolution
@@ -75,4 +76,13 @@ def build_grasp_sequence(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, 
         "inversion by the tail, walls held: the tip backs off and the fingers withdraw",
     )
     b.move("stow", TipState(back, start.zeta_m), f"cycle {sol.finger_set} back to its stored position")
-    return b.build("grasp")
+    return b.build("grasp", scene=grasp_scene(obj, sol))
+
+
+def grasp_scene(obj: ObjectSpec, sol: GraspSolution) -> Scene:
+    """What a grasp plan acts on: the object where it stands, the fingers' pose on it, the roll."""
+    return Scene(
+        objects=(SceneObject(obj.name, Solid.of(obj)),),
+        fingers=FingerPose(sol.finger_set, float(sol.bending_rad), tuple(float(p) for p in sol.pivot_rad)),
+        approach_roll_rad=float(sol.roll_rad),
+    )

@@ -33,7 +33,8 @@ from vine_plan.models.kinematics import TipState, body_lengths, launch_angle, sp
 from vine_plan.models.membrane import tool_region
 from vine_plan.models.modes import steering, walls_held_zeta
 from vine_plan.models.torus import tool_toroid_angle, tool_zeta_for_toroid
-from vine_plan.plan import Plan
+from vine_plan.plan import Plan, StepRef
+from vine_plan.plan.scene import Place, Scene, SceneObject, Solid, Support
 from vine_plan.planning.builder import PlanBuilder
 from vine_plan.robot.spec import RobotSpec, Tool
 from vine_plan.schema import Table, load_toml
@@ -95,7 +96,13 @@ class _Step:
 
     @property
     def name(self) -> str:
+        """How messages name it."""
         return f"step {self.index + 1} ({self.kind})"
+
+    @property
+    def ref(self) -> StepRef:
+        """How the plan's segments name it."""
+        return StepRef(self.index + 1, self.kind)
 
 
 # --------------------------------------------------------------------------------------
@@ -275,6 +282,9 @@ class _TaskPlanner:
         self.b = PlanBuilder(robot, start)
         self.held = None  # (ObjectSpec, finger set, seating) while an object is held
         self.support_m: float | None = None  # distance of a brace from the base along the body
+        self.objects: list[SceneObject] = []  # the scene: what the steps grasp, brace on, place at
+        self.supports: list[Support] = []
+        self.places: list[Place] = []
 
     def run(self, steps: list[_Step]) -> list[dict]:
         """Plan every step; per step its log entry (duration and notes of its segments)."""
@@ -317,7 +327,12 @@ class _TaskPlanner:
                 "wall before inflating it"
             )
 
-    def move(self, step: str, target: TipState, note: str, pressures_pa: dict | None = None) -> None:
+    def scene(self) -> Scene:
+        """What the task acts on."""
+        return Scene(objects=tuple(self.objects), supports=tuple(self.supports), places=tuple(self.places))
+
+    def move(self, s: _Step, target: TipState, note: str, pressures_pa: dict | None = None, kind="move") -> None:
+        step = s.name
         if self.support_m is not None:
             # while braced the walls are held: the tip may only move by eversion or inversion
             held = walls_held_zeta(self.robot, self.b.state, target.tip_m)
@@ -325,15 +340,15 @@ class _TaskPlanner:
                 target = TipState(target.tip_m, held)
                 note += " (walls held: braced)"
         try:
-            self.b.move(step, target, note, pressures_pa=pressures_pa)
+            self.b.move(kind, target, note, pressures_pa=pressures_pa, step=s.ref)
         except InfeasibleError as e:
             raise InfeasibleError(f"{step}: {e}", e.reasons) from e
         self._collapse(step, target)
 
-    def _inflate(self, step: str, tool: Tool, pressure_pa: float, note: str) -> None:
+    def _inflate(self, s: _Step, tool: Tool, pressure_pa: float, note: str, kind: str = "inflate") -> None:
         if pressure_pa > self.b.pressure[tool.pressure_channel]:
-            self._check_deployed(step, tool)
-        self.b.hold(step, {tool.pressure_channel: pressure_pa}, note)
+            self._check_deployed(s.name, tool)
+        self.b.hold(kind, {tool.pressure_channel: pressure_pa}, note, step=s.ref)
 
     def _tool_at(self, tool: Tool, offset_m: float) -> TipState:
         """The state with the tip held and ``tool`` at offset ``offset_m`` from the distal point."""
@@ -356,7 +371,7 @@ class _TaskPlanner:
     # -------------------------------------------------------------- steps
     def _step_grow_to(self, s: _Step, tip, mode) -> None:
         zeta = walls_held_zeta(self.robot, self.b.state, tip) if mode == "eversion" else self.b.state.zeta_m
-        self.move(s.name, TipState(tip, zeta), f"{mode} to {np.round(tip / MM, 1).tolist()} mm")
+        self.move(s, TipState(tip, zeta), f"{mode} to {np.round(tip / MM, 1).tolist()} mm")
 
     def _step_deploy(self, s: _Step, tool, toroid=None, wall_m=None) -> dict:
         if wall_m is not None:
@@ -365,22 +380,24 @@ class _TaskPlanner:
         else:
             target = self._at_toroid(tool, toroid)
             note = f"{tool.name} to toroid angle {toroid / DEG:g} deg by cycling, tip held"
-        self.move(s.name, target, note)
+        self.move(s, target, note)
         return self._view(tool)
 
     def _step_stow(self, s: _Step, tool) -> dict:
-        self.move(s.name, TipState(self.b.state.tip_m, self.start.zeta_m), f"{tool.name} back to its stored position")
+        self.move(
+            s, TipState(self.b.state.tip_m, self.start.zeta_m), f"{tool.name} back to its stored position", kind="stow"
+        )
         return self._view(tool)
 
     def _step_pan(self, s: _Step, tool, to_rad, from_rad) -> dict:
         to = to_rad
         if from_rad is not None:
-            self.move(s.name, self._at_toroid(tool, from_rad), f"{tool.name} to the pan start {from_rad / DEG:g} deg")
+            self.move(s, self._at_toroid(tool, from_rad), f"{tool.name} to the pan start {from_rad / DEG:g} deg")
         cur = float(tool_toroid_angle(self.robot, tool, self.b.state.zeta_m))
         n = max(1, math.ceil(abs(to - cur) / DEG / PAN_STEP_DEG))
         note = f"{tool.name} to toroid angle {to / DEG:g} deg by cycling, tip held"
         for a in np.linspace(cur, to, n + 1)[1:]:
-            self.move(s.name, self._at_toroid(tool, float(a)), note)
+            self.move(s, self._at_toroid(tool, float(a)), note)
         return self._view(tool)
 
     def _step_tilt(self, s: _Step, pitch, yaw, tool) -> dict:
@@ -388,14 +405,14 @@ class _TaskPlanner:
             end = steering(self.robot, self.b.state, pitch, yaw).end
         except InvalidInputError as e:  # steered behind the base plane
             raise InfeasibleError(f"{s.name}: {e}") from e
-        self.move(s.name, end, "steer: tilt the view, membrane held at the tip")
+        self.move(s, end, "steer: tilt the view, membrane held at the tip")
         return self._view(tool)
 
     def _step_keep_at_tip(self, s: _Step, tip) -> None:
-        self.move(s.name, TipState(tip, self.b.state.zeta_m), "body extension and steering, tools held at the tip")
+        self.move(s, TipState(tip, self.b.state.zeta_m), "body extension and steering, tools held at the tip")
 
     def _step_inflate(self, s: _Step, tool, pressure) -> None:
-        self._inflate(s.name, tool, pressure, f"{s.kind} {tool.name} to {pressure / KPA:g} kPa")
+        self._inflate(s, tool, pressure, f"{s.kind} {tool.name} to {pressure / KPA:g} kPa", kind=s.kind)
 
     _step_deflate = _step_inflate
 
@@ -407,14 +424,14 @@ class _TaskPlanner:
                 f"{s.name}: the support at {support_m / MM:g} mm is not on the deployed wall "
                 f"(the walls reach {body / MM:.0f} mm from the base)"
             )
-        self.move(s.name, self._tool_at(tool, off), f"{tool.name} to the support {support_m / MM:.0f} mm from the base")
-        self._inflate(s.name, tool, pressure, f"inflate {tool.name} on the support")
+        self.move(s, self._tool_at(tool, off), f"{tool.name} to the support {support_m / MM:.0f} mm from the base")
+        self._inflate(s, tool, pressure, f"inflate {tool.name} on the support")
         self.support_m = support_m
+        self.supports.append(Support(s.ref.index, support_m))
         return {"support_mm": support_m / MM}
 
     def _step_grasp(self, s: _Step, obj) -> dict:
         from vine_plan.planning.grasp import plan_grasp
-        from vine_plan.planning.grasp_sequence import build_grasp_sequence
 
         robot = self.robot
         res = plan_grasp(robot, obj, self.b.state, rolls=(0.0,))  # the base cannot be turned mid-task
@@ -422,36 +439,37 @@ class _TaskPlanner:
             raise InfeasibleError(f"{s.name}: {res.why}")
         ch = res.chosen.solution
         fingers = robot.tool(ch.finger_set)
-        seq = build_grasp_sequence(robot, obj, ch, self.b.state, fingers.pressure_channel)
-        for seg in seq.segments[:4]:  # approach, transport, advance, inflate
+        for seg in res.plan.segments[:4]:  # the grasp's own approach, transport, advance, inflate
             if seg.kind == "inflate":
-                self._inflate(s.name, fingers, ch.finger_pressure_pa, seg.note)
+                self._inflate(s, fingers, ch.finger_pressure_pa, seg.note)
             else:
                 body = {"body": ch.body_pressure_pa} if seg.kind == "approach" else None
-                end = TipState(np.array(seg.end["tip_mm"]) * MM, seg.end["zeta_mm"] * MM)
-                self.move(s.name, end, seg.note, pressures_pa=body)
+                self.move(s, seg.end.state, seg.note, pressures_pa=body, kind=seg.kind)
         self.held = (obj, ch.finger_set, ch.seating_m)
+        self.objects.append(SceneObject(obj.name, Solid.of(obj), s.ref.index))
         return {"mode": ch.mode, "finger_set": ch.finger_set, "margin_n": round(res.force.margin_n, 4)}
 
     def _step_place(self, s: _Step, place) -> None:
         obj, _fs, seat = self.held
         n = place / np.linalg.norm(place)
         self.move(
-            s.name,
+            s,
             TipState(place - (seat - self.robot.torus_radius_m) * n, self.b.state.zeta_m),
             f"carry {obj.name} to {np.round(place / MM, 1).tolist()} mm",
+            kind="carry",
         )
+        self.places.append(Place(s.ref.index, tuple(float(v) for v in place)))
 
     def _step_release(self, s: _Step) -> None:
         obj, fs, _ = self.held
-        self.b.hold(s.name, {self.robot.tool(fs).pressure_channel: 0.0}, f"release {obj.name}")
+        self.b.hold("release", {self.robot.tool(fs).pressure_channel: 0.0}, f"release {obj.name}", step=s.ref)
         self.held = None
 
     def _step_deliver(self, s: _Step, tool, tip) -> None:
         from vine_plan.planning.delivery import Payload, release_zeta
 
         zeta = release_zeta(self.robot, Payload(tool.name, tool.material_m, tool.mass_kg, tool.size_m))
-        self.move(s.name, TipState(tip, zeta), f"deliver {tool.name}: tip and payload arrive together")
+        self.move(s, TipState(tip, zeta), f"deliver {tool.name}: tip and payload arrive together", kind="deliver")
 
 
 _TaskPlanner.STEP_METHODS = {kind: getattr(_TaskPlanner, f"_step_{kind}") for kind in STEPS}
@@ -476,7 +494,7 @@ def plan_task(robot: RobotSpec, data: dict, where: str = "<task>", base: Path | 
     top.finish()
     planner = _TaskPlanner(robot, start)
     log = planner.run(steps)
-    plan = planner.b.build("task", {"task": name, "steps": log})
+    plan = planner.b.build("task", {"task": name, "steps": log}, planner.scene())
     return TaskResult(name, plan, log, source, expected)
 
 

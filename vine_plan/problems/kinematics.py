@@ -19,7 +19,7 @@ from vine_plan.models.kinematics import TipState
 from vine_plan.planning.builder import PlanBuilder
 from vine_plan.robot.spec import RobotSpec
 from vine_plan.schema import Table
-from vine_plan.units import KPA, MM
+from vine_plan.units import MM
 
 KINEMATICS_SCHEMA = "vine_plan.bench.kinematics/1"
 TRAJECTORIES = ("H", "plus", "axial", "cycling")
@@ -54,7 +54,7 @@ def trajectory_plan(robot: RobotSpec, name: str):
     pts = waypoints(name)
     b = PlanBuilder(robot, pts[0])
     for i, p in enumerate(pts[1:], start=1):
-        b.move(f"waypoint {i}", p, f"{name} waypoint {i}")
+        b.move("move", p, f"{name} waypoint {i}")
     return b.build("task"), pts
 
 
@@ -86,7 +86,7 @@ def trajectory_errors(robot: RobotSpec, name: str, seeds: int, closed_loop: bool
     from vine_plan.exec.twin import DriftModel, TwinConfig
 
     plan, pts = trajectory_plan(robot, name)
-    pressures = {k: v * KPA for k, v in plan.start["pressure_kpa"].items()}
+    pressures = dict(plan.start_pressure_pa)
     out = []
     for seed in range(seeds):
         be = SimBackend(robot, pts[0], plan.motor_counts[0], pressures, TwinConfig(drift=DriftModel(seed=seed)))

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -66,6 +67,20 @@ class Shape:
     opacity: float | None = None
 
 
+class Span(NamedTuple):
+    """A segment on a timeline."""
+
+    t0: float
+    t1: float
+    kind: str
+    """The segment's kind (a plan's :data:`~vine_plan.plan.SEGMENT_KINDS`; a run log's label)."""
+    note: str = ""
+    step: int | None = None
+    """The task step it belongs to (None outside a task, and in run logs)."""
+    label: str = ""
+    """For people: ``step 2 (brace)`` or the kind."""
+
+
 @dataclass
 class Timeline:
     """Frames of a plan or a run: times, states, pressures, and what happened when."""
@@ -76,8 +91,8 @@ class Timeline:
     """Commanded (planned) state per frame."""
     pressures_pa: list[dict]
     """Pressure per channel per frame [Pa]."""
-    segments: list[tuple[float, float, str, str]] = field(default_factory=list)
-    """(start, end, kind, note) of every segment [s]."""
+    segments: list[Span] = field(default_factory=list)
+    """Every segment's span [s]."""
     measured: list[TipState] | None = None
     """Measured state per frame (run logs)."""
     events: list[tuple[float, str]] = field(default_factory=list)
@@ -89,10 +104,10 @@ class Timeline:
         """The frame at or just before time ``t`` [s]."""
         return int(np.clip(np.searchsorted(self.t_s, t + 1e-9, side="right") - 1, 0, len(self.t_s) - 1))
 
-    def segment_at(self, t: float) -> tuple[float, float, str, str] | None:
+    def segment_at(self, t: float) -> Span | None:
         """The segment running at time ``t``."""
         for s in self.segments:
-            if s[0] - 1e-9 <= t <= s[1] + 1e-9:
+            if s.t0 - 1e-9 <= t <= s.t1 + 1e-9:
                 return s
         return None
 
@@ -119,9 +134,11 @@ def plan_timeline(robot: RobotSpec, plan, fps: float = FPS) -> Timeline:
     """Frames of a plan: the state its motor setpoints put the robot in, at ``fps``."""
     t = _frame_times(plan.duration_s, fps)
     idx = np.clip(np.searchsorted(plan.motor_t_s, t - 1e-9), 0, len(plan.motor_t_s) - 1)
-    states, resid = fk_states(robot, plan.motor_travel_mm[idx] * MM)
-    pressures = [{ch: p * KPA for ch, p in plan.pressure_kpa_at(ti).items()} for ti in t]
-    segs = [(s.t_start_s, s.t_start_s + s.duration_s, s.kind, s.note) for s in plan.segments]
+    states, resid = fk_states(robot, plan.motor_travel_m[idx])
+    pressures = [plan.pressure_pa_at(ti) for ti in t]
+    segs = [
+        Span(s.t_start_s, s.t_end_s, s.kind, s.note, s.step.index if s.step else None, s.label) for s in plan.segments
+    ]
     return Timeline(t, states, pressures, segs, fk_residual_mm=resid)
 
 
@@ -140,7 +157,7 @@ def run_timeline(robot: RobotSpec, records: list[dict], fps: float = FPS) -> Tim
     measured, _ = fk_states(robot, meas)
     pressures = [{ch: float(v) * KPA for ch, v in ticks[i].get("p_meas_kpa", {}).items()} for i in idx]
     events = events_of(records)
-    segs = [(a, b, kind, "") for a, b, kind in phases_of(records)]
+    segs = [Span(a, b, kind, label=kind) for a, b, kind in phases_of(records)]
     if not any(r.get("type") == "summary" for r in records):
         events.append((float(tt[-1]), "the log ends here without a summary (the run was cut off)"))
     return Timeline(t, states, pressures, segs, measured=measured, events=events, fk_residual_mm=r1)
@@ -348,60 +365,44 @@ class Thing:
     """(from, to) [s]: while carried it moves with the tip; after ``to`` it stays where it was put."""
 
 
-def object_shape(name: str, geo: dict, opacity: float | None = None, color=COLORS["object"]) -> Shape:
-    """A grasp object from its geometry (mm, as in a grasp plan's summary ``geometry.object``)."""
-    c = np.asarray(geo["center_mm"], float) * MM
-    axis = np.asarray(geo.get("axis", (0.0, 0.0, 1.0)), float)
-    if geo["shape"] == "sphere":
-        return Shape(name, "sphere", color, {"center": c, "radius": geo["diameter_mm"] * MM / 2}, opacity)
-    if geo["shape"] == "cylinder":
+def object_shape(name: str, solid, opacity: float | None = None, color=COLORS["object"]) -> Shape:
+    """A grasp object from its :class:`~vine_plan.plan.scene.Solid` (SI)."""
+    c = np.asarray(solid.center_m, float)
+    rot = np.asarray(solid.frame, float).T  # columns: the object's axes (e1 = its axis)
+    if solid.shape == "sphere":
+        return Shape(name, "sphere", color, {"center": c, "radius": solid.dims_m[0] / 2}, opacity)
+    if solid.shape == "cylinder":
         d = {
             "center": c,
-            "rotation": rotation_to(axis),
-            "radius": geo["diameter_mm"] * MM / 2,
-            "height": geo["length_mm"] * MM,
+            "rotation": rotation_to(np.asarray(solid.axis, float)),
+            "radius": solid.dims_m[0] / 2,
+            "height": solid.dims_m[1],
         }
         return Shape(name, "cylinder", color, d, opacity)
-    rot = np.asarray(geo["edges"], float).T if "edges" in geo else rotation_to(axis)
-    return Shape(
-        name, "box", color, {"center": c, "rotation": rot, "size": np.asarray(geo["size_mm"], float) * MM}, opacity
-    )
+    return Shape(name, "box", color, {"center": c, "rotation": rot, "size": np.asarray(solid.dims_m, float)}, opacity)
 
 
-def object_geometry(obj) -> dict:
-    """The viewer's geometry of an :class:`~vine_plan.models.objects.ObjectSpec` (mm)."""
-    geo = {"shape": obj.shape, "center_mm": (np.asarray(obj.position_m) / MM).tolist(), "axis": list(obj.axis)}
-    if obj.shape == "box":
-        geo["size_mm"] = [d / MM for d in obj.dims_m]
-        geo["edges"] = np.asarray(obj.frame()).tolist()
-    else:
-        geo["diameter_mm"] = obj.dims_m[0] / MM
-        if obj.shape == "cylinder":
-            geo["length_mm"] = obj.dims_m[1] / MM
-    return geo
-
-
-def closed_interval(segments: list[tuple[float, float, str, str]]) -> tuple[float, float] | None:
-    """When the fingers are on an object: from the start of the inflation on it to the end of
-    the release (they bend only as far as the grasp lets them)."""
+def closed_interval(spans: list[Span], step: int | None = None) -> tuple[float, float] | None:
+    """When the fingers are on the object a grasp (of task ``step``, None outside a task) holds:
+    from the start of their inflation on it to the end of the release."""
     start = end = None
-    for t0, t1, kind, note in segments:
-        if start is None and (kind == "inflate" or ("(grasp)" in kind and note.startswith("inflate"))):
-            start = t0
-        if start is not None and (kind == "release" or "(release)" in kind):
-            end = t1
+    for sp in spans:
+        if start is None and sp.kind == "inflate" and sp.step == step:
+            start = sp.t0
+        if start is not None and sp.kind == "release":
+            end = sp.t1
     return None if start is None else (start, end if end is not None else math.inf)
 
 
-def carried_interval(segments: list[tuple[float, float, str, str]]) -> tuple[float, float] | None:
-    """When an object is held: from the end of the fingers' inflation on it (``inflate``, or the
-    grasp step of a task) to the start of the release."""
+def carried_interval(spans: list[Span], step: int | None = None) -> tuple[float, float] | None:
+    """When the object a grasp (of task ``step``) holds is carried: from the end of the fingers'
+    inflation on it to the start of the next release."""
     start = end = None
-    for t0, t1, kind, note in segments:
-        if kind == "inflate" or ("(grasp)" in kind and note.startswith("inflate")):
-            start = t1
-        if start is not None and end is None and (kind == "release" or "(release)" in kind):
-            end = t0
+    for sp in spans:
+        if sp.kind == "inflate" and sp.step == step:
+            start = sp.t1
+        if start is not None and end is None and sp.kind == "release":
+            end = sp.t0
     return None if start is None else (start, end if end is not None else math.inf)
 
 

@@ -132,7 +132,7 @@ class Viewer:
             step=float(np.min(np.diff(tl.t_s))) if len(tl.t_s) > 1 else 0.1,
             initial_value=0.0,
         )
-        marks = sorted({round(t, 2) for t, _ in tl.events} | {round(s[0], 2) for s in tl.segments})
+        marks = sorted({round(t, 2) for t, _ in tl.events} | {round(s.t0, 2) for s in tl.segments})
         if marks:  # the phases and events on the timeline itself
             self.slider.marks = tuple(marks[:40])
         self.playing = gui.add_checkbox("play", initial_value=False)
@@ -231,7 +231,7 @@ class Viewer:
         seg = tl.segment_at(t)
         lines = [
             f"**t = {t + 0.0:.2f} s** of {tl.t_s[-1]:.2f} s",
-            f"segment: {seg[2]}" + (f" — {seg[3]}" if seg and seg[3] else "") if seg else "segment: —",
+            f"segment: {seg.label}" + (f" — {seg.note}" if seg.note else "") if seg else "segment: —",
             "tip [mm]: " + ", ".join(f"{v / MM:.1f}" for v in st.tip_m) + f"; ζ {st.zeta_m / MM:.1f} mm",
             "pressures [kPa]: " + ", ".join(f"{ch} {p / KPA:.1f}" for ch, p in tl.pressures_pa[i].items()),
         ]

@@ -8,7 +8,7 @@ and the release), place targets, and the support a finger braces on.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +16,7 @@ import numpy as np
 from vine_plan.errors import InvalidInputError
 from vine_plan.models.contact import FingerShape
 from vine_plan.robot.spec import RobotSpec
-from vine_plan.units import DEG, MM
+from vine_plan.units import MM
 from vine_plan.view.scene import (
     COLORS,
     Shape,
@@ -24,7 +24,6 @@ from vine_plan.view.scene import (
     Timeline,
     carried_interval,
     closed_interval,
-    object_geometry,
     object_shape,
     rotation_to,
 )
@@ -139,33 +138,44 @@ def _plan(path, robot: RobotSpec):
 
 
 def _plan_source(robot: RobotSpec, plan, name: str, fps: float) -> ViewSource:
+    """A plan's view: its frames and its scene (objects, finger pose, supports, places, targets)."""
     from vine_plan.view.scene import plan_timeline
 
     tl = plan_timeline(robot, plan, fps)
     src = ViewSource(f"{plan.kind} plan {name}", "plan", robot, tl)
-    s = plan.summary or {}
-    src.roll_rad = float(s.get("approach_roll_deg", 0.0)) * DEG
-    geo = (s.get("geometry") or {}).get("object")
-    held = carried_interval(tl.segments)
-    if geo:
-        src.things.append(Thing(object_shape("/things/object", geo), held))
-        if s.get("finger_set") and s.get("bending_deg") is not None:
-            pivots = tuple(float(p) * DEG for p in s.get("pivot_deg", (0.0, 0.0)))
-            src.bending_rad[s["finger_set"]] = FingerShape(float(s["bending_deg"]) * DEG, pivots)
-            src.closed = closed_interval(tl.segments)
-    elif plan.kind == "task" and any(st.get("kind") == "grasp" for st in s.get("steps", ())):
-        src.notes.append("a task plan does not store its objects: view the task file to see them")
-    used = set(s.get("order", ()))
-    for t in s.get("targets", ()):  # a delivery's targets: used ones red, others grey
-        color = COLORS["target"] if t["name"] in used else (150, 150, 150)
-        r = max(float(t.get("tolerance_mm", 5.0)), 4.0) * MM
-        shape = Shape(
-            f"/things/target_{t['name']}", "sphere", color, {"center": np.asarray(t["tip_mm"]) * MM, "radius": r}, 0.6
+    sc = plan.scene
+    src.roll_rad = sc.approach_roll_rad
+    for obj in sc.objects:
+        path = "/things/object" if obj.step is None else f"/things/object_{obj.step}"
+        src.things.append(Thing(object_shape(path, obj.solid), carried_interval(tl.segments, obj.step)))
+    if sc.fingers is not None:
+        src.bending_rad[sc.fingers.finger_set] = FingerShape(sc.fingers.bending_rad, sc.fingers.pivots_rad)
+        src.closed = closed_interval(tl.segments)
+    if not sc.objects and any(s.step is not None and s.step.kind == "grasp" for s in plan.segments):
+        src.notes.append("this plan file (schema 1) does not store its objects: view the task file to see them")
+    for p in sc.places:
+        held = [o for o in sc.objects if o.step is not None and o.step < p.step]
+        src.things.append(
+            Thing(
+                Shape(
+                    f"/things/place_{p.step}",
+                    "sphere",
+                    COLORS["target"],
+                    {"center": np.asarray(p.point_m), "radius": 0.006},
+                )
+            )
         )
+        if held:
+            pose = replace(held[-1].solid, center_m=p.point_m)
+            src.things.append(Thing(object_shape(f"/things/place_{p.step}_pose", pose, 0.25, COLORS["target"])))
+    used = set(sc.order)
+    for t in sc.targets:  # a delivery's targets: used ones red, others grey
+        color = COLORS["target"] if t.name in used else (150, 150, 150)
+        r = max(t.tolerance_m, 4.0 * MM)
+        shape = Shape(f"/things/target_{t.name}", "sphere", color, {"center": np.asarray(t.tip_m), "radius": r}, 0.6)
         src.things.append(Thing(shape))
-    for step in s.get("steps", ()):
-        if step.get("kind") == "brace" and "support_mm" in step:
-            src.things.append(_support(robot, tl, int(step["step"])))
+    for sup in sc.supports:
+        src.things.append(_support(robot, tl, sup.step))
     return src
 
 
@@ -178,42 +188,10 @@ def _task_source(path, robot: RobotSpec | None, fps: float) -> ViewSource:
 
 def task_source(robot: RobotSpec, res, path, fps: float = 10.0) -> ViewSource:
     """The view of a planned task (``res``, a :class:`~vine_plan.planning.task_file.TaskResult`
-    of the task file ``path``): its objects, place targets and supports."""
-    from vine_plan.models.objects import load_object
-    from vine_plan.schema import load_toml
-
+    of the task file ``path``): its plan's scene (objects, place targets, supports)."""
     src = _plan_source(robot, res.plan, Path(path).name, fps)
-    src.title, src.kind, src.notes = f"task {res.name}", "task", []
-    base = Path(path).parent
-    obj = None
-    for k, step in enumerate(load_toml(Path(path), "task file").get("steps", ()), start=1):
-        if step.get("kind") == "grasp":
-            obj = load_object(base / step["object"])
-            src.things.append(
-                Thing(
-                    object_shape(f"/things/object_{k}", object_geometry(obj)),
-                    carried_interval(_step_segments(src.timeline, k, ("grasp", "release"))),
-                )
-            )
-        elif step.get("kind") == "place":
-            p = np.asarray(step["place_mm"], float) * MM
-            src.things.append(
-                Thing(Shape(f"/things/place_{k}", "sphere", COLORS["target"], {"center": p, "radius": 0.006}))
-            )
-            if obj is not None:
-                geo = dict(object_geometry(obj), center_mm=(p / MM).tolist())
-                src.things.append(Thing(object_shape(f"/things/place_{k}_pose", geo, 0.25, COLORS["target"])))
+    src.title, src.kind = f"task {res.name}", "task"
     return src
-
-
-def _step_segments(tl: Timeline, first: int, kinds: tuple[str, ...]) -> list:
-    """The segments of step ``first`` and after, for :func:`carried_interval`."""
-    out = []
-    for seg in tl.segments:
-        head = seg[2].split(" ")
-        if len(head) >= 2 and head[0] == "step" and head[1].isdigit() and int(head[1]) >= first:
-            out.append(seg)
-    return out
 
 
 def _support(robot: RobotSpec, tl: Timeline, step: int) -> Thing:
@@ -221,8 +199,8 @@ def _support(robot: RobotSpec, tl: Timeline, step: int) -> Thing:
     inflated on the torus at the end of the brace step (paper Fig. 6D)."""
     from vine_plan.view.scene import finger_lines
 
-    segs = [s for s in tl.segments if s[2].startswith(f"step {step} ")]
-    t_end = segs[-1][1] if segs else tl.t_s[-1]
+    segs = [s for s in tl.segments if s.step == step]
+    t_end = segs[-1].t1 if segs else tl.t_s[-1]
     i = tl.index_at(t_end)
     state, p = tl.states[i], tl.pressures_pa[i]
     sets = sorted(robot.tools_of("finger_set"), key=lambda t: -p.get(t.pressure_channel, 0.0))

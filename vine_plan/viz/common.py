@@ -68,10 +68,7 @@ def phases(segments) -> list[tuple[float, float, str]]:
             out[-1][1], out[-1][3] = t1, out[-1][3] + 1
         else:
             out.append([t0, t1, kind, 1])
-    return [
-        (a, b, k.replace("step ", "").replace("(", "").replace(")", "") + (f" ×{n}" if n > 1 else ""))
-        for a, b, k, n in out
-    ]
+    return [(a, b, k + (f" ×{n}" if n > 1 else "")) for a, b, k, n in out]
 
 
 def segment_strip(ax, segments, duration_s: float) -> None:
@@ -103,8 +100,8 @@ def phase_lines(ax, segments) -> None:
 
 
 def seg_tuples(plan) -> list[tuple[float, float, str]]:
-    """(start, end, kind) of a plan's segments."""
-    return [(s.t_start_s, s.t_start_s + s.duration_s, s.kind) for s in plan.segments]
+    """(start, end, label) of a plan's segments: a task step's number and kind (``2 brace``), else the kind."""
+    return [(s.t_start_s, s.t_end_s, f"{s.step.index} {s.step.kind}" if s.step else s.kind) for s in plan.segments]
 
 
 def motor_panel(ax, plan) -> None:
@@ -113,9 +110,9 @@ def motor_panel(ax, plan) -> None:
 
     for k, a in enumerate(AXES):
         ls, lw = AXIS_STYLES[a]
-        ax.plot(plan.motor_t_s, plan.motor_travel_mm[:, k], ls=ls, lw=lw, label=a)
+        ax.plot(plan.motor_t_s, plan.motor_travel_m[:, k] / MM, ls=ls, lw=lw, label=a)
     phase_lines(ax, seg_tuples(plan))
-    walls = plan.motor_travel_mm[:, 1:]
+    walls = plan.motor_travel_m[:, 1:] / MM
     same = np.allclose(walls, walls[:, :1], atol=0.05)
     ax.set(ylabel="travel from home [mm]", title="motors (100 Hz setpoints)" + ("; w1–w4 coincide" if same else ""))
     outside_legend(ax)
@@ -130,7 +127,7 @@ def outside_legend(ax) -> None:
 def pressure_panel(ax, robot, plan) -> None:
     """Pressure per channel, with each channel's limit."""
     for k, ch in enumerate(plan.pressure_channels):
-        (line,) = ax.plot(plan.pressure_t_s, plan.pressure_kpa[:, k], lw=1.6, label=ch)
+        (line,) = ax.plot(plan.pressure_t_s, plan.pressure_pa[:, k] / KPA, lw=1.6, label=ch)
         if ch in robot.pressure:
             lim = robot.pressure[ch].max_pa / KPA
             ax.axhline(lim, color=line.get_color(), ls=(0, (1, 3)), lw=1.2, label=f"{ch} limit {lim:.0f} kPa")
@@ -145,8 +142,8 @@ def zeta_of_plan(plan) -> np.ndarray:
     drift ½(d_tail − mean d_W) of the travel since (S18), the same for every material point."""
     from vine_plan.models.kinematics import drift_of_travel
 
-    d = (plan.motor_travel_mm - plan.motor_travel_mm[0]) * MM
-    return plan.start["zeta_mm"] * MM + drift_of_travel(d.T)
+    d = plan.motor_travel_m - plan.motor_travel_m[0]
+    return plan.start.state.zeta_m + drift_of_travel(d.T)
 
 
 def offsets_panel(ax, robot, plan, kinds=("finger_set", "camera", "payload"), payloads=()) -> None:

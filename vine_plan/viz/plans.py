@@ -45,16 +45,14 @@ def _timelines(robot, plan, strip, right, payloads=()) -> None:
         ax.tick_params(labelbottom=False)
 
 
-def _state(d: dict):
-    """A plan's state dict (``tip_mm``, ``zeta_mm``) as a TipState."""
-    from vine_plan.models.kinematics import TipState
-
-    return TipState.from_mm(d["tip_mm"], d["zeta_mm"])
+def _state(p):
+    """A plan's :class:`~vine_plan.plan.PlanState` as its TipState."""
+    return p.state
 
 
 def _pressures_at(plan, t: float) -> dict:
     """The plan's pressure setpoints at ``t`` [Pa]."""
-    return {ch: p * KPA for ch, p in plan.pressure_kpa_at(t).items()}
+    return plan.pressure_pa_at(t)
 
 
 def _arrow(ax, xy, vec, **style) -> None:
@@ -66,9 +64,9 @@ def _tip_path(ax, plan, view: str) -> None:
     from vine_plan.viz.robot2d import VIEWS
 
     (i, j), _ = VIEWS[view]
-    tp = plan.tip_path_mm
-    ax.plot(tp[:, 1 + i], tp[:, 1 + j], "k:", lw=1.2, label="tip path")
-    ax.plot(tp[0, 1 + i], tp[0, 1 + j], "ks", ms=5, mfc="white", label="tip at start")
+    tp = plan.tip_path_m / MM
+    ax.plot(tp[:, i], tp[:, j], "k:", lw=1.2, label="tip path")
+    ax.plot(tp[0, i], tp[0, j], "ks", ms=5, mfc="white", label="tip at start")
 
 
 def _legend(ax) -> None:
@@ -117,7 +115,7 @@ def _span_limits(ax, robot, plan, view: str, support_mm: float | None) -> None:
 
 def _inflations(plan, most: int = 4) -> list:
     """The segments that end with a finger set inflated on something (at most ``most``)."""
-    out = [s for s in plan.segments if "inflate" in s.kind or s.note.startswith("inflate")]
+    out = [s for s in plan.segments if s.kind == "inflate"]
     return out[:most]
 
 
@@ -127,9 +125,7 @@ def plan_figure(robot, plan, title: str = "", source=None):
     limits, beside the timelines."""
     fig, left, strip, right = _layout((title or f"{plan.kind} plan") + _gravity_note(robot))
     start, end = _state(plan.start), _state(plan.segments[-1].end)
-    support = next(
-        (st.get("support_mm") for st in (plan.summary or {}).get("steps", ()) if st.get("kind") == "brace"), None
-    )
+    support = plan.scene.supports[0].distance_m / MM if plan.scene.supports else None
     for ax, view in zip(left, ("top", "side"), strict=True):
         draw_base(ax, robot, view)
         draw_robot(ax, robot, start, {}, view, color="0.7", label="start pose", tools=False)
@@ -183,12 +179,13 @@ def grasp_figure(robot, result):
         bending={ch.finger_set: FingerShape(ch.bending_rad, ch.pivot_rad)},
     )
     _tip_path(ax, plan, "top")
-    from vine_plan.view.scene import object_geometry, object_shape
+    from vine_plan.plan.scene import Solid
+    from vine_plan.view.scene import object_shape
 
-    draw_thing(ax, object_shape("o", object_geometry(obj)), "top", label=obj.name, color="tab:red", alpha=0.5)
+    draw_thing(ax, object_shape("o", Solid.of(obj)), "top", label=obj.name, color="tab:red", alpha=0.5)
     release = next((s for s in plan.segments if s.kind == "release"), None)
     if release is not None:
-        r = np.asarray(release.start["tip_mm"])
+        r = np.asarray(release.start.state.tip_m) / MM
         ax.plot(r[2], r[0], "v", color="tab:purple", ms=9, label=f"release at {release.t_start_s:.1f} s")
         for a in right:
             a.axvline(release.t_start_s, color="tab:purple", lw=1.2, label="release")
@@ -291,7 +288,7 @@ def delivery_figure(robot, prob, sched):
         f"{'optimal' if sched.optimal else 'heuristic'} ({sched.method})" + _gravity_note(robot)
     )
     # each delivery ends where its payload reaches the target: the body there, per payload
-    releases = [s for s in plan.segments if s.kind.startswith("deliver") or "release" in s.kind]
+    releases = [s for s in plan.segments if s.kind in ("deliver", "release")]
     used = {name: k for k, name in enumerate(sched.order)}
     for ax, view in zip(left, ("top", "side"), strict=True):
         from vine_plan.viz.robot2d import VIEWS

@@ -7,8 +7,10 @@ from __future__ import annotations
 import numpy as np
 
 from vine_plan.errors import InvalidInputError
-from vine_plan.plan import MM_TO_M, MOTOR_RATE_HZ, PRESSURE_RATE_HZ, Plan, check_plan_robot
+from vine_plan.plan.model import MOTOR_DT, PRESSURE_DT, Plan
+from vine_plan.plan.read import check_plan_robot
 from vine_plan.robot.spec import AXES, RobotSpec
+from vine_plan.units import KPA, MM
 
 KINEMATIC_STRIDE = 25
 """Every this many motor samples (0.25 s: at most 10 mm of motion at 40 mm/s) the streamed travel
@@ -23,14 +25,13 @@ def _kinematic_violations(plan: Plan, robot: RobotSpec) -> list[str]:
     from vine_plan.models.membrane import state_violations
 
     home = TipState.home(robot)
-    dt = 1.0 / MOTOR_RATE_HZ
+    dt = MOTOR_DT
     guess = None
-    for k in [*range(0, len(plan.motor_travel_mm), KINEMATIC_STRIDE), len(plan.motor_travel_mm) - 1]:
-        fk = forward_kinematics(robot, home, plan.motor_travel_mm[k] * MM_TO_M, guess=guess)
+    n = len(plan.motor_travel_m)
+    for k in [*range(0, n, KINEMATIC_STRIDE), n - 1]:
+        fk = forward_kinematics(robot, home, plan.motor_travel_m[k], guess=guess)
         bad = [] if fk.success else ["the five travels have no common pose"]
-        bad = bad or (
-            [f"no body pose explains it ({fk.residual_m / MM_TO_M:.1f} mm apart)"] if fk.residual_m > 1e-3 else []
-        )
+        bad = bad or ([f"no body pose explains it ({fk.residual_m / MM:.1f} mm apart)"] if fk.residual_m > 1e-3 else [])
         bad = bad or state_violations(robot, fk.state)
         if bad:
             return [
@@ -38,18 +39,18 @@ def _kinematic_violations(plan: Plan, robot: RobotSpec) -> list[str]:
             ]
         guess = fk.state
     for i, seg in enumerate(plan.segments):
-        end = TipState(np.array(seg.end["tip_mm"], float) * MM_TO_M, seg.end["zeta_mm"] * MM_TO_M)
+        end = seg.end.state
         bad = state_violations(robot, end)
         if bad:
             return [f"segments[{i}].end is not a state this robot can be in: {bad[0]}"]
-        k = min(round((seg.t_start_s + seg.duration_s) / dt), len(plan.motor_travel_mm) - 1)
-        want = ik_travel(robot, home, end.tip_m, end.zeta_m) / MM_TO_M
-        off = np.abs(plan.motor_travel_mm[k] - want)
-        if off.max() > 1.0:
+        k = min(round(seg.t_end_s / dt), n - 1)
+        want = ik_travel(robot, home, end.tip_m, end.zeta_m)
+        off = np.abs(plan.motor_travel_m[k] - want)
+        if off.max() > 1e-3:
             j = int(np.argmax(off))
             return [
-                f"motor_setpoints.travel_mm[{k}][{j}] = {plan.motor_travel_mm[k, j]:.3f}: segments[{i}] ends at a "
-                f"state whose {AXES[j]} travel is {want[j]:.3f} mm (travel no body pose explains)"
+                f"motor_setpoints.travel_mm[{k}][{j}] = {plan.motor_travel_m[k, j] / MM:.3f}: segments[{i}] ends at a "
+                f"state whose {AXES[j]} travel is {want[j] / MM:.3f} mm (travel no body pose explains)"
             ]
     return []
 
@@ -64,19 +65,19 @@ def limit_violations(plan: Plan, robot: RobotSpec, tol: float = 1e-6) -> list[st
     out: list[str] = []
     cpm = np.asarray(robot.counts_per_m, float)
     counts = plan.motor_counts.astype(float)
-    expect = np.rint(plan.motor_travel_mm * MM_TO_M * cpm)
+    expect = np.rint(plan.motor_travel_m * cpm)
     off = np.abs(counts - expect) > 1.0 + 1e-9
     if off.any():
         i, k = np.argwhere(off)[0]
         out.append(
             f"motor_setpoints.counts[{i}][{k}] = {int(counts[i, k])}: is not travel_mm x counts/m "
-            f"({int(expect[i, k])} counts for {plan.motor_travel_mm[i, k]:g} mm on axis {AXES[k]})"
+            f"({int(expect[i, k])} counts for {plan.motor_travel_m[i, k] / MM:g} mm on axis {AXES[k]})"
         )
         return out
-    dt = 1.0 / MOTOR_RATE_HZ
+    dt = MOTOR_DT
     # the counts are the travel within one count (checked above); the derivatives are checked on
     # the travel, exact to its 1e-6 mm rounding, so count quantization cannot hide a 30 % excess
-    x = plan.motor_travel_mm * MM_TO_M
+    x = plan.motor_travel_m
     q = 1e-9  # the file's rounding of travel_mm [m]
     for order, (name, limit, unit, slack) in enumerate(
         (
@@ -95,20 +96,20 @@ def limit_violations(plan: Plan, robot: RobotSpec, tol: float = 1e-6) -> list[st
             i, k = np.argwhere(bad)[0]
             out.append(
                 f"axis {AXES[k]} exceeds its {name} limit at t = {plan.motor_t_s[i]:.2f} s: "
-                f"{abs(deriv[i, k]) / MM_TO_M:.1f} {unit} > {limit[k] / MM_TO_M:g} {unit}"
+                f"{abs(deriv[i, k]) / MM:.1f} {unit} > {limit[k] / MM:g} {unit}"
             )
-    travel = plan.motor_travel_mm * MM_TO_M
+    travel = plan.motor_travel_m
     spool = robot.spool_stock_m - travel[:, 0]
     reservoir = robot.reservoir_home_m - travel[:, 1:]
     if spool.min() < -1e-6:
         i = int(np.argmin(spool))
         out.append(
-            f"out of membrane on the tail spool at t = {plan.motor_t_s[i]:.2f} s (needs {-spool[i] * 1e3:.1f} mm more)"
+            f"out of membrane on the tail spool at t = {plan.motor_t_s[i]:.2f} s (needs {-spool[i] / MM:.1f} mm more)"
         )
     if reservoir.min() < -1e-6 or reservoir.max() > robot.reservoir_capacity_m + 1e-6:
         i, k = np.argwhere((reservoir < -1e-6) | (reservoir > robot.reservoir_capacity_m + 1e-6))[0]
         out.append(
-            f"wall reservoir w{k + 1} leaves 0-{robot.reservoir_capacity_m * 1e3:g} mm at t = {plan.motor_t_s[i]:.2f} s"
+            f"wall reservoir w{k + 1} leaves 0-{robot.reservoir_capacity_m / MM:g} mm at t = {plan.motor_t_s[i]:.2f} s"
         )
     if len(x) > 1:
         # a jerk-limited stop still moves j dt^3 / 6 in its last period: the end velocity is
@@ -116,31 +117,32 @@ def limit_violations(plan: Plan, robot: RobotSpec, tol: float = 1e-6) -> list[st
         v_end = np.abs(x[-1] - x[-2]) / dt
         if np.any(v_end > 0.5 * np.asarray(robot.jerk_m_s3) * dt * dt * 1.01 + 1e-12):
             out.append("the plan does not end at rest")
-    pdt = 1.0 / PRESSURE_RATE_HZ
+    pdt = PRESSURE_DT
     for j, ch in enumerate(plan.pressure_channels):
         c = robot.pressure.get(ch)
         if c is None:
             out.append(f"pressure channel {ch!r} is not on this robot")
             continue
-        col = plan.pressure_kpa[:, j] * 1e3
+        col = plan.pressure_pa[:, j]
         if col.min() < c.min_pa - 1e-3 or col.max() > c.max_pa + 1e-3:
-            out.append(f"pressure {ch} leaves {c.min_pa / 1e3:g}-{c.max_pa / 1e3:g} kPa")
+            out.append(f"pressure {ch} leaves {c.min_pa / KPA:g}-{c.max_pa / KPA:g} kPa")
         if len(col) > 1:
             rate = np.abs(np.diff(col)) / pdt
             if rate.max() > c.rate_pa_s * (1 + 1e-3) + 1e-3 / pdt:
                 i = int(np.argmax(rate))
                 out.append(
-                    f"pressure {ch} changes at {rate[i] / 1e3:.1f} kPa/s at t = {plan.pressure_t_s[i]:.2f} s, "
-                    f"beyond its regulator's {c.rate_pa_s / 1e3:g} kPa/s"
+                    f"pressure {ch} changes at {rate[i] / KPA:.1f} kPa/s at t = {plan.pressure_t_s[i]:.2f} s, "
+                    f"beyond its regulator's {c.rate_pa_s / KPA:g} kPa/s"
                 )
     out += _kinematic_violations(plan, robot)
     for i, seg in enumerate(plan.segments):
         for tool in robot.tools:
-            want = seg.end["zeta_mm"] + tool.material_m / MM_TO_M
-            have = seg.tools_zeta_mm.get(tool.name)
-            if have is None or abs(have - want) > 1e-3:
+            want = seg.end.state.zeta_m + tool.material_m
+            have = seg.tools_zeta_m.get(tool.name)
+            if have is None or abs(have - want) > 1e-6:
+                shown = None if have is None else round(have / MM, 6)
                 out.append(
-                    f"segments[{i}].tools_zeta_mm.{tool.name} = {have!r}: the tool is at {want:.3f} mm "
+                    f"segments[{i}].tools_zeta_mm.{tool.name} = {shown!r}: the tool is at {want / MM:.3f} mm "
                     "(the segment end's zeta plus its material position)"
                 )
                 break

@@ -1,142 +1,35 @@
-"""The plan file (JSON, schema ``vine_plan.plan/1``): what the executor runs.
-
-A plan holds the robot description's hash, the start state, every segment (kind,
-timing, start and end states, tool offsets, pressure targets, synchronization), the motor
-setpoints sampled at 100 Hz (encoder counts, and travel in mm for inspection), the
-pressure setpoints at 50 Hz, the predicted tip path, and a free-form ``summary`` (the
-grasp summary and candidates' table for a grasp plan). Files are written atomically.
-Loading validates the structure and, given a robot, refuses a plan made for another one.
-"""
+"""Reading a plan file strictly: every key known, every value typed and in range, the samples at
+their rates and consistent with the segments (a schema 1 file is upgraded by :mod:`vine_plan.plan.v1`
+first), and the check that a plan was made for this robot."""
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from vine_plan.errors import InvalidInputError, field_error
-from vine_plan.io import atomic_write_text
+from vine_plan.models.kinematics import TipState
+from vine_plan.plan import v1
+from vine_plan.plan.model import (
+    MOTOR_DT,
+    MOTOR_RATE_HZ,
+    PLAN_SCHEMA,
+    PRESSURE_DT,
+    PRESSURE_RATE_HZ,
+    SEGMENT_KINDS,
+    Plan,
+    PlanState,
+    Segment,
+    StepRef,
+    state_dict,
+)
+from vine_plan.plan.scene import Scene, scene_from_table
 from vine_plan.robot.spec import AXES, RobotSpec
 from vine_plan.schema import Table, check_number, load_json
-
-PLAN_SCHEMA = "vine_plan.plan/1"
-MOTOR_RATE_HZ = 100
-"""Motor control rate [Hz] (paper S5.5: 100 Hz): the one definition of the control period."""
-PRESSURE_RATE_HZ = 50
-"""Pressure update rate [Hz] (paper S5.5: 50 Hz)."""
-MOTOR_DT = 1.0 / MOTOR_RATE_HZ
-"""Motor control period [s]: the plan's sample step, the executor's tick, the drives' SYNC."""
-PRESSURE_DT = 1.0 / PRESSURE_RATE_HZ
-"""Pressure update period [s]."""
-
-
-@dataclass
-class Segment:
-    """One segment of a plan (units at the edge: mm, kPa, s)."""
-
-    kind: str
-    """Segment kind: approach, transport, advance, inflate, carry, release, retract, stow, …"""
-    t_start_s: float
-    """Start time in the plan [s]."""
-    duration_s: float
-    """Duration [s]."""
-    start: dict
-    """Start state: ``tip_mm``, ``zeta_mm``, ``counts``."""
-    end: dict
-    """End state: ``tip_mm``, ``zeta_mm``, ``counts``."""
-    tools_zeta_mm: dict
-    """Offset of every tool from the distal point at the segment end [mm]."""
-    pressure_target_kpa: dict
-    """Pressure per channel at the segment end [kPa]."""
-    synchronization: str = "none"
-    """How the motion was timed: ``phase``, ``path`` or ``none``."""
-    note: str = ""
-    """Why this segment exists."""
-
-    def to_dict(self) -> dict:
-        """JSON form."""
-        return dict(self.__dict__)
-
-
-@dataclass
-class Plan:
-    """A complete, timed plan."""
-
-    robot_name: str
-    """Name of the robot description it was made for."""
-    robot_hash: str
-    """Hash of that description (:attr:`RobotSpec.hash`)."""
-    kind: str
-    """What the plan does: ``grasp``, ``task``, ``delivery``."""
-    start: dict
-    """Start state: ``tip_mm``, ``zeta_mm``, ``counts``, ``pressure_kpa``."""
-    segments: list[Segment]
-    """The segments in order."""
-    motor_t_s: np.ndarray
-    """Motor setpoint times, shape (n,) [s], 100 Hz."""
-    motor_counts: np.ndarray
-    """Absolute encoder targets, shape (n, 5) [counts]."""
-    motor_travel_mm: np.ndarray
-    """The same as travel from home, shape (n, 5) [mm]."""
-    pressure_t_s: np.ndarray
-    """Pressure setpoint times, shape (m,) [s], 50 Hz."""
-    pressure_channels: tuple[str, ...]
-    """Pressure channel names, in column order."""
-    pressure_kpa: np.ndarray
-    """Pressure setpoints, shape (m, channels) [kPa]."""
-    tip_path_mm: np.ndarray
-    """Predicted tip positions at the segment boundaries and along moves, shape (k, 4): t_s, x, y, z."""
-    summary: dict = field(default_factory=dict)
-    """Kind-specific summary (grasp: choice, margins, candidates)."""
-
-    @property
-    def duration_s(self) -> float:
-        """Total duration [s]."""
-        return float(self.motor_t_s[-1]) if len(self.motor_t_s) else 0.0
-
-    def pressure_kpa_at(self, t_s: float) -> dict[str, float]:
-        """Pressure setpoint per channel at time ``t_s`` [kPa] (linear between the 50 Hz samples)."""
-        return {
-            ch: float(np.interp(t_s, self.pressure_t_s, self.pressure_kpa[:, k]))
-            for k, ch in enumerate(self.pressure_channels)
-        }
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON form."""
-        return {
-            "schema": PLAN_SCHEMA,
-            "kind": self.kind,
-            "robot": {"name": self.robot_name, "hash": self.robot_hash},
-            "duration_s": round(self.duration_s, 6),
-            "start": self.start,
-            "segments": [s.to_dict() for s in self.segments],
-            "motor_setpoints": {
-                "rate_hz": MOTOR_RATE_HZ,
-                "axes": list(AXES),
-                "t_s": np.round(self.motor_t_s, 6).tolist(),
-                "counts": self.motor_counts.astype(int).tolist(),
-                "travel_mm": np.round(self.motor_travel_mm, 6).tolist(),
-            },
-            "pressure_setpoints": {
-                "rate_hz": PRESSURE_RATE_HZ,
-                "channels": list(self.pressure_channels),
-                "t_s": np.round(self.pressure_t_s, 6).tolist(),
-                "kpa": np.round(self.pressure_kpa, 6).tolist(),
-            },
-            "tip_path_mm": np.round(self.tip_path_mm, 6).tolist(),
-            "summary": self.summary,
-        }
-
-    def save(self, path: str | Path) -> Path:
-        """Write the plan atomically."""
-        return atomic_write_text(path, json.dumps(self.to_dict(), allow_nan=False, separators=(",", ":")))
-
+from vine_plan.units import KPA, MM
 
 PLAN_KINDS = ("grasp", "task", "delivery")
-MM_TO_M = 1e-3
 SYNCHRONIZATIONS = ("phase", "path", "none")
 INT32 = 2**31 - 1
 MAX_SAMPLES = 10_000_000
@@ -189,19 +82,15 @@ def _series(t: Table, key: str, unit: str, lo: float, hi: float) -> np.ndarray:
     return a
 
 
-def _state(t: Table, channels: tuple[str, ...] | None) -> dict:
-    """A state table: tip_mm, zeta_mm, counts per axis (and pressure_kpa at the plan start)."""
+def _state(t: Table) -> PlanState:
+    """A state table: tip_mm, zeta_mm, counts per axis."""
     tip = t.vector("tip_mm", 3, "mm", lo=-BIG_MM, hi=BIG_MM)
     zeta = t.number("zeta_mm", "mm", lo=-BIG_MM, hi=BIG_MM)
     ct = t.sub("counts")
-    counts = {a: ct.integer(a, lo=-INT32 - 1, hi=INT32) for a in AXES}
+    counts = tuple(ct.integer(a, lo=-INT32 - 1, hi=INT32) for a in AXES)
     ct.finish()
-    out = {"tip_mm": list(tip), "zeta_mm": zeta, "counts": counts}
-    if channels is not None:
-        pt = t.sub("pressure_kpa")
-        out["pressure_kpa"] = {k: check_number(t.where, pt.name(k), v, "kPa", 0, 1e3) for k, v in pt.items()}
     t.finish()
-    return out
+    return PlanState(TipState(np.asarray(tip, float) * MM, zeta * MM), counts)
 
 
 def _named_numbers(t: Table, key: str, unit: str, lo: float, hi: float) -> dict:
@@ -210,16 +99,27 @@ def _named_numbers(t: Table, key: str, unit: str, lo: float, hi: float) -> dict:
 
 
 def _segment(t: Table) -> Segment:
+    kind = t.string("kind", choices=SEGMENT_KINDS)
+    t_start = t.number("t_start_s", "s", lo=0, hi=MAX_S)
+    duration = t.number("duration_s", "s", lo=0, hi=MAX_S)
+    start = _state(t.sub("start"))
+    end = _state(t.sub("end"))
+    step = None
+    if t.has("step"):
+        st = t.sub("step")
+        step = StepRef(st.integer("index", lo=1, hi=MAX_SEGMENTS), st.string("kind", max_len=100))
+        st.finish()
     seg = Segment(
-        kind=t.string("kind", max_len=100),
-        t_start_s=t.number("t_start_s", "s", lo=0, hi=MAX_S),
-        duration_s=t.number("duration_s", "s", lo=0, hi=MAX_S),
-        start=_state(t.sub("start"), None),
-        end=_state(t.sub("end"), None),
-        tools_zeta_mm=_named_numbers(t, "tools_zeta_mm", "mm", -BIG_MM, BIG_MM),
-        pressure_target_kpa=_named_numbers(t, "pressure_target_kpa", "kPa", 0, 1e3),
+        kind=kind,
+        t_start_s=t_start,
+        duration_s=duration,
+        start=start,
+        end=end,
+        tools_zeta_m={k: v * MM for k, v in _named_numbers(t, "tools_zeta_mm", "mm", -BIG_MM, BIG_MM).items()},
+        pressure_target_pa={k: v * KPA for k, v in _named_numbers(t, "pressure_target_kpa", "kPa", 0, 1e3).items()},
         synchronization=t.string("synchronization", choices=SYNCHRONIZATIONS),
         note=t.string("note", default="", empty=True),
+        step=step,
     )
     t.finish()
     return seg
@@ -228,9 +128,11 @@ def _segment(t: Table) -> Segment:
 def plan_from_dict(d: dict, where: str = "<plan>") -> Plan:
     """Validate a plan's JSON form and build the Plan: every key known, every value typed and
     in range, the segment table contiguous, the samples at the stated rates and consistent
-    with the start state and the duration."""
+    with the start state and the duration. A schema 1 file is upgraded first."""
+    if isinstance(d, dict) and d.get("schema") == v1.SCHEMA:
+        d = v1.upgrade(d)
     r = Table(d, where)
-    r.string("schema", choices=(PLAN_SCHEMA,))
+    r.string("schema", choices=(PLAN_SCHEMA, v1.SCHEMA))
     kind = r.string("kind", choices=PLAN_KINDS)
     rb = r.sub("robot")
     robot_name = rb.string("name", max_len=200)
@@ -269,33 +171,38 @@ def plan_from_dict(d: dict, where: str = "<plan>") -> Plan:
     if pt[-1] < duration - pdt - 1e-6:
         raise ps.error("t_s", float(pt[-1]), f"must cover the plan's duration ({duration:g} s)")
 
-    start = _state(r.sub("start"), channels)
-    if set(start["pressure_kpa"]) != set(channels):
-        raise r.error("start.pressure_kpa", sorted(start["pressure_kpa"]), f"must give every channel: {list(channels)}")
+    st = r.sub("start")
+    pst = st.sub("pressure_kpa")
+    start_kpa = {k: check_number(st.where, pst.name(k), v, "kPa", 0, 1e3) for k, v in pst.items()}
+    start = _state(st)
+    if set(start_kpa) != set(channels):
+        raise r.error("start.pressure_kpa", sorted(start_kpa), f"must give every channel: {list(channels)}")
     first_p = dict(zip(channels, pk[0].tolist(), strict=True))
-    if any(abs(start["pressure_kpa"][ch] - first_p[ch]) > 1e-6 for ch in channels):
-        raise r.error("start.pressure_kpa", start["pressure_kpa"], f"must equal the first pressure setpoint {first_p}")
-    if [start["counts"][a] for a in AXES] != counts[0].tolist():
+    if any(abs(start_kpa[ch] - first_p[ch]) > 1e-6 for ch in channels):
+        raise r.error("start.pressure_kpa", start_kpa, f"must equal the first pressure setpoint {first_p}")
+    if list(start.counts) != counts[0].tolist():
         raise r.error(
-            "start.counts", start["counts"], "must equal the first motor setpoint (motor_setpoints.counts[0])"
+            "start.counts",
+            dict(zip(AXES, start.counts, strict=True)),
+            "must equal the first motor setpoint (motor_setpoints.counts[0])",
         )
 
     segs = [_segment(s) for s in r.tables("segments", min_len=1, max_len=MAX_SEGMENTS)]
     clock = 0.0
     for i, s in enumerate(segs):
-        if set(s.pressure_target_kpa) != set(channels):
+        if set(s.pressure_target_pa) != set(channels):
             raise field_error(
                 where,
                 f"segments[{i}].pressure_target_kpa",
-                sorted(s.pressure_target_kpa),
+                sorted(s.pressure_target_pa),
                 f"must give exactly the plan's pressure channels: {list(channels)}",
             )
-        if set(s.tools_zeta_mm) != set(segs[0].tools_zeta_mm):
+        if set(s.tools_zeta_m) != set(segs[0].tools_zeta_m):
             raise field_error(
                 where,
                 f"segments[{i}].tools_zeta_mm",
-                sorted(s.tools_zeta_mm),
-                f"must name the same tools as every segment: {sorted(segs[0].tools_zeta_mm)}",
+                sorted(s.tools_zeta_m),
+                f"must name the same tools as every segment: {sorted(segs[0].tools_zeta_m)}",
             )
         if abs(s.t_start_s - clock) > 1e-6:
             raise field_error(
@@ -311,49 +218,53 @@ def plan_from_dict(d: dict, where: str = "<plan>") -> Plan:
         )
     _check_chain(where, start, segs, counts, t)
     tip = _matrix(r, "tip_path_mm", 4, "s, mm", -BIG_MM, BIG_MM) if r.has("tip_path_mm") else np.zeros((0, 4))
-    summary = r.sub("summary", required=False).data  # free-form: reported for people, never read back
+    scene = scene_from_table(r.sub("scene")) if r.has("scene") else Scene()
+    summary = r.sub("summary", required=False).data  # for people: reported, never read back
     r.finish()
     return Plan(
         robot_name=robot_name,
         robot_hash=robot_hash,
         kind=kind,
         start=start,
+        start_pressure_pa={k: v * KPA for k, v in start_kpa.items()},
         segments=segs,
         motor_t_s=t,
         motor_counts=counts.astype(np.int64),
-        motor_travel_mm=travel,
+        motor_travel_m=travel * MM,
         pressure_t_s=pt,
         pressure_channels=tuple(channels),
-        pressure_kpa=pk,
-        tip_path_mm=tip,
+        pressure_pa=pk * KPA,
+        tip_path_t_s=tip[:, 0].copy(),
+        tip_path_m=tip[:, 1:] * MM,
+        scene=scene,
         summary=dict(summary),
     )
 
 
-def _same_state(a: dict, b: dict) -> bool:
+def _same_state(a: PlanState, b: PlanState) -> bool:
     return (
-        a["counts"] == b["counts"]
-        and abs(a["zeta_mm"] - b["zeta_mm"]) <= 1e-5
-        and all(abs(x - y) <= 1e-5 for x, y in zip(a["tip_mm"], b["tip_mm"], strict=True))
+        tuple(a.counts) == tuple(b.counts)
+        and abs(a.state.zeta_m - b.state.zeta_m) <= 1e-8
+        and bool(np.all(np.abs(np.asarray(a.state.tip_m) - np.asarray(b.state.tip_m)) <= 1e-8))
     )
 
 
-def _check_chain(where: str, start: dict, segs: list[Segment], counts: np.ndarray, t: np.ndarray) -> None:
+def _check_chain(where: str, start: PlanState, segs: list[Segment], counts: np.ndarray, t: np.ndarray) -> None:
     """The plan starts in its start state, each segment where the previous one ended, and the
     motor setpoints pass through every segment boundary."""
     if not _same_state(start, segs[0].start):
-        raise field_error(where, "segments[0].start", segs[0].start, "must equal the plan's start state")
+        raise field_error(where, "segments[0].start", state_dict(segs[0].start), "must equal the plan's start state")
     dt = MOTOR_DT
     for i, s in enumerate(segs):
         if i and not _same_state(segs[i - 1].end, s.start):
-            raise field_error(where, f"segments[{i}].start", s.start, f"must equal segments[{i - 1}].end")
+            raise field_error(where, f"segments[{i}].start", state_dict(s.start), f"must equal segments[{i - 1}].end")
         for key, t_s in (("start", s.t_start_s), ("end", s.t_start_s + s.duration_s)):
             k = min(round(t_s / dt), len(t) - 1)
-            if [getattr(s, key)["counts"][a] for a in AXES] != counts[k].tolist():
+            if list(getattr(s, key).counts) != counts[k].tolist():
                 raise field_error(
                     where,
                     f"segments[{i}].{key}.counts",
-                    getattr(s, key)["counts"],
+                    state_dict(getattr(s, key))["counts"],
                     f"must equal the motor setpoint at t = {t[k]:g} s ({counts[k].tolist()})",
                 )
 
@@ -388,7 +299,7 @@ def check_plan_robot(plan: Plan, robot: RobotSpec, where: str = "plan") -> None:
             + "; plan again for this robot"
         )
     tools = {t.name for t in robot.tools}
-    named = set(plan.segments[0].tools_zeta_mm) if plan.segments else set()
+    named = set(plan.segments[0].tools_zeta_m) if plan.segments else set()
     if named != tools:
         raise InvalidInputError(
             f"{where}: segments[0].tools_zeta_mm names {sorted(named)}: must be the robot's tools {sorted(tools)}"
