@@ -23,10 +23,10 @@ import uuid
 import numpy as np
 
 from vine_plan.exec.backend import RealClock, SimBackend
-from vine_plan.exec.canopen import CanopenBackend
+from vine_plan.exec.canopen.backend import CanopenBackend
 from vine_plan.exec.config import ExecConfig
-from vine_plan.exec.epos2_sim import SimulatedDrives
 from vine_plan.exec.executor import Executor
+from vine_plan.exec.sim.bus import SimulatedDrives
 from vine_plan.exec.twin import DriftModel, TwinConfig
 from vine_plan.models.kinematics import TipState
 from vine_plan.planning.builder import PlanBuilder

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from tests.exec.conftest import plan_start
-from vine_plan.exec.canopen import CanopenBackend
+from vine_plan.exec.canopen.backend import CanopenBackend
 from vine_plan.exec.config import ExecConfig
-from vine_plan.exec.epos2_sim import SimulatedDrives
 from vine_plan.exec.executor import Executor
 from vine_plan.exec.result import RunStatus
+from vine_plan.exec.sim.bus import SimulatedDrives
 from vine_plan.exec.twin import DriftModel, TwinConfig
 
 

@@ -10,34 +10,36 @@ import numpy as np
 import pytest
 
 from tests.exec.conftest import plan_start
-from vine_plan.exec.cia402 import (
+from vine_plan.exec.canopen.cia402 import (
     CW_ENABLE,
     CW_HOMING_START,
-    CW_IPM_ENABLE,
     CW_SHUTDOWN,
     CW_SWITCH_ON,
-    EMCY_IPM_OVERFLOW,
-    EMCY_IPM_UNDERFLOW,
     EMCY_PARAMETER,
     HEARTBEAT_COB,
-    HOMING_ACTUAL_POSITION,
     HOMING_MODE,
     HOST_NODE_ID,
     IPM_MODE,
-    IPM_STATUS,
-    IPM_SUBMODE_PVT,
-    POSITION_MODE,
     RPDO1_COB,
     RPDO2_COB,
-    SW_IP_MODE_ACTIVE,
     SW_TARGET_REACHED,
     TPDO1_COB,
     TPDO2_COB,
-    drive_od,
     state_of_statusword,
 )
-from vine_plan.exec.epos2_sim import SimulatedDrives
-from vine_plan.exec.pvt import interpolate, pvt_points
+from vine_plan.exec.canopen.cia402 import SW_BIT12 as SW_IP_MODE_ACTIVE
+from vine_plan.exec.canopen.epos2 import (
+    CW_IPM_ENABLE,
+    EMCY_IPM_OVERFLOW,
+    EMCY_IPM_UNDERFLOW,
+    HOMING_ACTUAL_POSITION,
+    IPM_STATUS,
+    IPM_SUBMODE_PVT,
+    POSITION_MODE,
+    PROFILE,
+)
+from vine_plan.exec.canopen.pvt import interpolate, pvt_points
+from vine_plan.exec.sim.bus import SimulatedDrives
 from vine_plan.exec.twin import DriftModel, TwinConfig
 from vine_plan.planning.timing import MOTOR_DT
 
@@ -60,7 +62,7 @@ class Host:
         self.net.connect(interface="virtual", channel=channel, bitrate=1_000_000)
         self.nodes = []
         for nid in robot.canopen.axis_node_ids:
-            node = canopen.RemoteNode(nid, drive_od(nid))
+            node = canopen.RemoteNode(nid, PROFILE.object_dictionary(nid))
             self.net.add_node(node)
             self.nodes.append(node)
         self.hb = self.net.send_periodic(HEARTBEAT_COB + HOST_NODE_ID, bytes([0x05]), 0.02)

@@ -9,9 +9,9 @@ import pytest
 
 from tests.exec.conftest import plan_start
 from vine_plan.errors import ExecutionError
-from vine_plan.exec import canopen_setup
-from vine_plan.exec.canopen import CanopenBackend
-from vine_plan.exec.epos2_sim import SimulatedDrives
+from vine_plan.exec.canopen import setup as canopen_setup
+from vine_plan.exec.canopen.backend import CanopenBackend
+from vine_plan.exec.sim.bus import SimulatedDrives
 from vine_plan.exec.twin import DriftModel, TwinConfig
 from vine_plan.planning.timing import MOTOR_DT
 from vine_plan.units import KPA

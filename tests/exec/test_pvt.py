@@ -7,8 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vine_plan.errors import InvalidInputError
-from vine_plan.exec.cia402 import IPM_BUFFER_RECORDS
-from vine_plan.exec.pvt import (
+from vine_plan.exec.canopen.pvt import (
+    IPM_BUFFER_RECORDS,
     MAX_SPACING_TICKS,
     PVT_TOLERANCE_MM,
     hermite,
@@ -17,7 +17,7 @@ from vine_plan.exec.pvt import (
     pvt_points,
     unpack_record,
 )
-from vine_plan.exec.streaming import PvtFeeder, SyncPeriods
+from vine_plan.exec.canopen.streaming import PvtFeeder, SyncPeriods
 
 CPM = np.array([6.77e6, 5.59e6, 5.59e6, 5.59e6, 5.59e6])  # the prototype's counts per metre
 CPR = 1024

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from vine_plan.exec.cia402 import DRIVE_MODES
-from vine_plan.exec.config import BACKENDS, PRESSURE_POLICIES
+from vine_plan.exec.backends import BACKENDS
+from vine_plan.exec.config import PRESSURE_POLICIES
 from vine_plan.exec.result import FAULTS
 
 
@@ -154,18 +154,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="send every candidate through the NLP (no necessary-condition refusals)",
     )
 
-    run = add(sub, "run", "run", "run a plan on the digital twin, EPOS2 drives over CANopen, or dry", "robot", "json")
+    run = add(sub, "run", "run", "run a plan on the digital twin, the drives over CANopen, or dry", "robot", "json")
     run.add_argument("plan", help="plan file (JSON)")
-    run.add_argument("--backend", choices=BACKENDS, default="sim")
+    run.add_argument("--backend", choices=tuple(BACKENDS), default="sim")
     run.add_argument("--interface", default="virtual", help="python-can interface (socketcan, pcan, kvaser, virtual)")
     run.add_argument("--channel", default="vine_plan", help="python-can channel")
     run.add_argument("--bitrate", type=count(10_000, 1_000_000), default=1_000_000)
-    run.add_argument("--simulate-drives", action="store_true", help="simulated EPOS2 drives and I/O node on the bus")
+    run.add_argument("--simulate-drives", action="store_true", help="simulated drives and I/O node on the bus")
     run.add_argument(
         "--drive-mode",
-        choices=tuple(DRIVE_MODES),
-        default="ipm",
-        help="canopen: EPOS2 interpolated position mode (PVT, default) or position mode (one setpoint per SYNC)",
+        default=None,
+        help="canopen: a mode of the robot's drive profile (default: its own); EPOS2: ipm (interpolated "
+        "position mode, PVT; the default) or position (one setpoint per SYNC)",
     )
     run.add_argument(
         "--buffer-depth-ms",

@@ -3,14 +3,15 @@
 A backend takes setpoints (encoder counts, pressures) each control period and reports
 feedback (counts, drive status, faults, heartbeat ages, pressures, an optional tip
 measurement). ``sim`` steps the digital twin; ``dry-run`` follows setpoints exactly and
-counts what would be sent; ``canopen`` (in :mod:`vine_plan.exec.canopen`) talks to EPOS2
-drives over a python-can bus.
+counts what would be sent; ``canopen`` (in :mod:`vine_plan.exec.canopen.backend`) talks to CiA 402
+drives (EPOS2 by default) over a python-can bus.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -23,6 +24,14 @@ STANDSTILL_SAMPLES = 5
 """Consecutive samples with unchanged positions that confirm a standstill."""
 STEP_S = MOTOR_DT
 """The period simulated backends step at while confirming a stop [s] (the motor period)."""
+
+
+class DriveExtras(Protocol):
+    """A vendor's feedback beyond the generic: it checks itself every period."""
+
+    def check(self, t: float, memory: dict):
+        """(RunStatus, why, axis) when the stream must stop, else None; ``memory`` is the watch's,
+        kept from period to period of one run."""
 
 
 @dataclass
@@ -49,17 +58,15 @@ class Feedback:
     io_age_s: float = 0.0
     """Time since the I/O node's last feedback or heartbeat [s]."""
     drive_following_error: np.ndarray | None = None
-    """Following error each drive reports against the setpoint it applied (EPOS2 0x20F4: demand
-    minus actual) [counts], shape (5,); None when the backend has no such measurement."""
+    """Following error each drive reports against the setpoint it applied (its profile's following
+    error actual: demand minus actual) [counts], shape (5,); None when the backend has no such
+    measurement."""
     missed_sync_periods: int = 0
-    """Position mode: SYNC periods of this stream that applied no new setpoint (see
-    :class:`vine_plan.exec.streaming.SyncPeriods`)."""
-    ipm_status: np.ndarray | None = None
-    """IPM: each drive's interpolation buffer status 0x20C4:3, shape (5,); None outside IPM."""
-    ipm_fill: np.ndarray | None = None
-    """IPM: records in each drive's FIFO (0x60C4:2), shape (5,); None outside IPM."""
-    records_unsent: int = 0
-    """IPM: PVT records of the motion the host has still to send."""
+    """SYNC-streamed modes: SYNC periods of this stream that applied no new setpoint (see
+    :class:`vine_plan.exec.canopen.streaming.SyncPeriods`)."""
+    extras: DriveExtras | None = None
+    """What a drive profile's drive-timed stream reports besides (EPOS2 IPM: the buffers' status
+    and fill, :class:`vine_plan.exec.canopen.epos2.IpmFeedback`); None otherwise."""
 
 
 @dataclass(frozen=True)
@@ -89,7 +96,7 @@ class Backend:
     and caught up sends several setpoints at once; the drives saw only the earlier ones)."""
 
     drive_timed = False
-    """True when the drives keep the motion's timing themselves (EPOS2 IPM): the setpoint of plan
+    """True when the drives keep the motion's timing themselves (a drive-timed mode, EPOS2 IPM): the setpoint of plan
     tick k is where the drives are at k periods after the stream started, however late the loop."""
 
     def connect(self) -> np.ndarray:

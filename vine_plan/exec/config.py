@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-BACKENDS = ("sim", "canopen", "dry-run")
-"""The backends a plan runs on (the ``run`` command's choices and the session's check)."""
 PRESSURE_POLICIES = ("hold", "vent")
 """What happens to the pressures after an abort."""
 

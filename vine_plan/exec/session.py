@@ -2,9 +2,9 @@
 
 :func:`run_plan` is what ``vine_plan run`` does once the robot and the plan are loaded: it
 checks the options, resumes from the state file when asked, builds the backend (the digital
-twin, a dry run, or EPOS2 drives over CANopen with optionally simulated drives on the same
-bus), runs the executor, always releases the backend and the log, and returns the run's
-summary. Printing (and the progress bar, through ``on_tick``) stays with the caller.
+twin, a dry run, or the robot's drives over CANopen with optionally simulated drives on the
+same bus; :mod:`vine_plan.exec.backends`), runs the executor, always releases the backend and
+the log, and returns the run's summary. Printing (and the progress bar, through ``on_tick``) stays with the caller.
 """
 
 from __future__ import annotations
@@ -17,15 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from vine_plan.errors import InvalidInputError
-from vine_plan.exec.backend import Backend, DryRunBackend, RealClock, SimBackend, VirtualClock
-from vine_plan.exec.cia402 import DRIVE_MODES
-from vine_plan.exec.config import BACKENDS, PRESSURE_POLICIES
+from vine_plan.exec.backend import Backend, DryRunBackend
+from vine_plan.exec.backends import BACKENDS, build_backend
+from vine_plan.exec.config import PRESSURE_POLICIES
 from vine_plan.exec.executor import ExecConfig, Executor
 from vine_plan.exec.result import Drill
 from vine_plan.exec.resume import resume_from_state
 from vine_plan.exec.state import load_state
-from vine_plan.exec.twin import DriftModel, TwinConfig
-from vine_plan.models.kinematics import TipState
 from vine_plan.plan import Plan
 from vine_plan.robot.spec import AXES, RobotSpec
 
@@ -35,7 +33,7 @@ class RunOptions:
     """How to run a plan (the ``vine_plan run`` options)."""
 
     backend: str = "sim"
-    """``sim`` (the digital twin), ``canopen`` (EPOS2 drives) or ``dry-run``."""
+    """``sim`` (the digital twin), ``canopen`` (the robot's drives) or ``dry-run`` (:data:`BACKENDS`)."""
     interface: str = "virtual"
     """python-can interface (canopen)."""
     channel: str = "vine_plan"
@@ -43,7 +41,7 @@ class RunOptions:
     bitrate: int = 1_000_000
     """CAN bitrate [bit/s] (canopen)."""
     simulate_drives: bool = False
-    """Simulated EPOS2 drives and I/O node on the bus (canopen)."""
+    """Simulated drives (of the robot's profile) and I/O node on the bus (canopen)."""
     log: str | Path | None = None
     """Telemetry file (JSON Lines), or None."""
     state: str | Path | None = None
@@ -63,10 +61,11 @@ class RunOptions:
     """Scale of the twin's calibrated membrane drift (0: an ideal robot)."""
     fast: bool = False
     """Run the twin in virtual time instead of real time."""
-    drive_mode: str = "ipm"
-    """canopen: ``ipm`` (EPOS2 interpolated position mode, PVT) or ``position`` (one setpoint per SYNC)."""
+    drive_mode: str | None = None
+    """canopen: a mode of the robot's drive profile (None: its default); EPOS2: ``ipm`` (interpolated
+    position mode, PVT; the default) or ``position`` (one setpoint per SYNC)."""
     buffer_depth_ms: float = 300.0
-    """canopen IPM: motion kept in the drives' buffers ahead of time [ms]."""
+    """canopen, a drive-timed mode (EPOS2 IPM): motion kept in the drives' buffers ahead of time [ms]."""
     confirm_home: bool = False
     """canopen without a state file: the operator confirms that the robot stands at the plan's start,
     where the drives are homed."""
@@ -87,8 +86,9 @@ class RunOptions:
         object.__setattr__(self, "injections", injections)
 
 
-def check_options(options: RunOptions) -> None:
-    """Refuse options that cannot run together (one :class:`InvalidInputError` line each)."""
+def check_options(options: RunOptions, robot: RobotSpec | None = None) -> None:
+    """Refuse options that cannot run together (one :class:`InvalidInputError` line each); with
+    ``robot``, the drive mode must be one of its drive profile's."""
     o = options
     if o.backend not in BACKENDS:
         raise InvalidInputError(f"backend {o.backend!r}: must be one of {', '.join(BACKENDS)}")
@@ -103,26 +103,30 @@ def check_options(options: RunOptions) -> None:
         raise InvalidInputError("--inject on real hardware is refused: add --simulate-drives for drills")
     if o.resume and not o.state:
         raise InvalidInputError("--resume needs --state FILE (where the last run stopped)")
-    if o.drive_mode not in DRIVE_MODES:
-        raise InvalidInputError(f"drive mode {o.drive_mode!r}: must be one of {', '.join(DRIVE_MODES)}")
+    drive_timed = o.drive_mode in (None, "ipm")  # EPOS2's; the robot's profile decides below
+    if robot is not None and o.backend == "canopen":
+        from vine_plan.exec.canopen.profile import drive_profile
+
+        profile = drive_profile(robot.canopen.drive)
+        drive_timed = profile.drive_timed(profile.mode(o.drive_mode)[1])
     if not (math.isfinite(o.buffer_depth_ms) and 150 <= o.buffer_depth_ms <= 2000):
         raise InvalidInputError(
             f"--buffer-depth-ms {o.buffer_depth_ms!r}: must be from 150 (a PVT spacing of 100 ms and the "
             "buffer's warning margin) to 2000 [ms]"
         )
     defaults = RunOptions()
-    if o.backend != "canopen" or o.drive_mode != "ipm":
+    if o.backend != "canopen" or not drive_timed:
         if o.buffer_depth_ms != defaults.buffer_depth_ms:
-            raise InvalidInputError("--buffer-depth-ms applies to --backend canopen --drive-mode ipm only")
+            raise InvalidInputError("--buffer-depth-ms applies to --backend canopen in a drive-timed mode (ipm) only")
     if o.backend != "canopen" and o.drive_mode != defaults.drive_mode:
         raise InvalidInputError("--drive-mode applies to --backend canopen only")
-    if (o.backend != "canopen" or o.drive_mode != "position") and o.sync_budget != defaults.sync_budget:
+    if (o.backend != "canopen" or drive_timed) and o.sync_budget != defaults.sync_budget:
         raise InvalidInputError("--sync-budget applies to --backend canopen --drive-mode position only")
     if not (isinstance(o.sync_budget, int) and 0 <= o.sync_budget <= 1_000_000):
         raise InvalidInputError(f"--sync-budget {o.sync_budget!r}: must be an integer from 0 to 1000000 [periods]")
     if o.power_cycled and not (o.backend == "canopen" and o.simulate_drives):
         raise InvalidInputError("--power-cycled needs --backend canopen --simulate-drives")
-    if o.closed_loop and o.backend == "canopen" and o.drive_mode == "ipm":
+    if o.closed_loop and o.backend == "canopen" and drive_timed:
         raise InvalidInputError(
             "--closed-loop needs --drive-mode position: in IPM the drives hold the next motion "
             "before a segment's end is measured"
@@ -147,56 +151,6 @@ def home_counts(robot: RobotSpec, options: RunOptions, plan: Plan, counts0) -> t
         f"({plan.start.describe()}) run with --confirm-home, "
         "else give --state FILE from the last run"
     )
-
-
-def _backend(robot: RobotSpec, options: RunOptions, start: TipState, counts0, pressures: dict, home=(None, False)):
-    """The backend and the clock it runs on."""
-    o = options
-    twin_cfg = TwinConfig(drift=DriftModel(seed=o.seed, scale=o.drift_scale))
-    if o.backend == "sim":
-        return SimBackend(robot, start, counts0, pressures, twin_cfg), VirtualClock() if o.fast else RealClock()
-    if o.backend == "dry-run":
-        return DryRunBackend(counts0, pressures), VirtualClock()
-    from vine_plan.exec.canopen import CanopenBackend
-
-    sim = None
-    if o.simulate_drives:
-        from vine_plan.exec.epos2_sim import SimulatedDrives
-
-        try:
-            sim = SimulatedDrives(
-                robot,
-                start,
-                counts0,
-                pressures,
-                twin_cfg,
-                interface=o.interface,
-                channel=o.channel,
-                bitrate=o.bitrate,
-                power_cycled=o.power_cycled,
-            )
-        except Exception as e:  # python-can raises many types for an interface it cannot open
-            raise InvalidInputError(
-                f"cannot open CAN interface {o.interface!r} channel {o.channel!r} for the simulated drives: "
-                f"{' '.join(str(e).split())}"
-            ) from e
-    try:
-        be = CanopenBackend(
-            robot,
-            o.interface,
-            o.channel,
-            o.bitrate,
-            simulated=sim,
-            drive_mode=o.drive_mode,
-            buffer_depth_s=o.buffer_depth_ms / 1e3,
-            home_counts=home[0],
-            home_from_state=home[1],
-        )
-        return be, RealClock()
-    except BaseException:
-        if sim is not None:
-            sim.close()
-        raise
 
 
 def run_summary(result, backend: Backend) -> dict:
@@ -224,7 +178,7 @@ def run_plan(
     progress stays counted against the original plan. ``on_tick(k, n)`` is called after each streamed setpoint
     ``k`` of ``n``. The backend and the log are closed however the run ends.
     """
-    check_options(options)
+    check_options(options, robot)
     start = plan.start.state
     counts0 = plan.motor_counts[0]
     origin: dict = {}
@@ -240,7 +194,7 @@ def run_plan(
         )
     pressures = dict(plan.start_pressure_pa)
     home = home_counts(robot, options, plan, counts0)
-    backend, clock = _backend(robot, options, start, counts0, pressures, home)
+    backend, clock = build_backend(robot, options, start, counts0, pressures, home)
     ex = None
     try:
         rt = options.realtime if options.realtime is not None else options.backend == "canopen"

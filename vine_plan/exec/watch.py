@@ -2,9 +2,9 @@
 
 Every control period :meth:`Watch.check` looks, in order, at: operator stop, drive faults
 (status or EMCY), NMT state (every drive must be OPERATIONAL), the stream's timing (position
-mode: SYNC periods missed beyond ``missed_sync_budget``; IPM: a buffer error, or a buffer at
-its underflow warning for longer than ``LOW_BUFFER_PERIODS`` while records are still to
-send), the heartbeat watchdog (about three producer periods, plus the backend's declared
+mode: SYNC periods missed beyond ``missed_sync_budget``; a drive-timed mode: its own check
+of the feedback extras, EPOS2 IPM a buffer error or a buffer at its underflow warning while
+records are still to send), the heartbeat watchdog (about three producer periods, plus the backend's declared
 timing jitter), the age of each drive's position feedback (TPDO, at most two motor periods
 plus the jitter), the age of the I/O node's feedback (the heartbeat budget), the true
 following error, the pressure tracking and the duration watchdog. The first violation is
@@ -29,7 +29,6 @@ from collections import deque
 
 import numpy as np
 
-from vine_plan.exec.cia402 import IPM_STATUS
 from vine_plan.exec.result import RunStatus
 from vine_plan.planning.timing import MOTOR_DT
 from vine_plan.robot.spec import AXES, RobotSpec
@@ -38,9 +37,6 @@ from vine_plan.units import KPA, MM
 TPDO_PERIODS = 2.0
 """A drive's position feedback older than this many motor periods aborts (plus the backend's
 declared timing jitter: on a host without real-time scheduling the TPDO thread is stalled too)."""
-LOW_BUFFER_PERIODS = 3
-"""IPM: motor periods a drive may go on reporting its underflow warning while the host still has
-records to send (the host refills it within a period or two after a stall shorter than the buffer)."""
 GROSS_FACTOR = 1.0
 """The host-side check (delayed command minus measured) also allows the backend's jitter at full
 speed where the drive reports its own following error (that one is immune to host timing)."""
@@ -139,7 +135,7 @@ class Watch:
             self.following.tol_m + GROSS_FACTOR * np.asarray(robot.velocity_m_s) * backend.feedback_jitter_s
         )
         self.pressure = PressureWatch(robot, cfg, plan.pressure_channels, measured)
-        self._low_since: float | None = None
+        self._extras_memory: dict = {}
 
     def sent(self, t: float, sp, pressures: dict | None) -> None:
         """What was sent at time ``t``."""
@@ -147,8 +143,9 @@ class Watch:
         self.pressure.command(pressures)
 
     def _timing(self, t: float, fb):
-        """Position mode: SYNC periods missed beyond the budget. IPM: a buffer error, or a buffer down
-        to its underflow warning while the host still has records to send (it fell behind)."""
+        """SYNC-streamed modes: SYNC periods missed beyond the budget. A drive-timed mode: its
+        profile's check of the feedback extras (EPOS2 IPM: a buffer error, or a buffer down to its
+        underflow warning while the host still has records to send)."""
         if fb.missed_sync_periods > self.cfg.missed_sync_budget:
             return (
                 RunStatus.ABORTED_BY_HOST_TIMING,
@@ -156,32 +153,7 @@ class Watch:
                 "the drives held their setpoint and then stepped several periods at once",
                 "",
             )
-        if fb.ipm_status is None:
-            return None
-        st = np.asarray(fb.ipm_status, np.int64)
-        for name in ("underflow_error", "overflow_error"):
-            bad = np.flatnonzero(st & IPM_STATUS[name])
-            if len(bad):
-                i = int(bad[0])
-                why = f"drive {AXES[i]}: IPM buffer {name.replace('_', ' ')} (0x20C4:3 = 0x{int(st[i]):04X})"
-                return RunStatus.ABORTED_BY_DRIVE_FAULT, why, AXES[i]
-        low = np.flatnonzero(st & IPM_STATUS["underflow_warning"])
-        # the status is from the SYNC before this period's records went out: only a warning that
-        # outlasts LOW_BUFFER_PERIODS of feeding means the host cannot catch up
-        if not (len(low) and fb.records_unsent > 0):
-            self._low_since = None
-        elif self._low_since is None:
-            self._low_since = t
-        if self._low_since is not None and t - self._low_since > LOW_BUFFER_PERIODS * MOTOR_DT:
-            i = int(low[0])
-            fill = "?" if fb.ipm_fill is None else int(fb.ipm_fill[i])
-            return (
-                RunStatus.ABORTED_BY_HOST_TIMING,
-                f"drive {AXES[i]}: IPM buffer down to {fill} records with {fb.records_unsent} still to send: "
-                f"the host fell behind by the buffer depth and did not catch up in {LOW_BUFFER_PERIODS} periods",
-                AXES[i],
-            )
-        return None
+        return None if fb.extras is None else fb.extras.check(t, self._extras_memory)
 
     def check(self, t: float, fb, stop_requested: bool, limit_s: float):
         """(status or None, why, axis, following error [m] per axis) for feedback ``fb`` at time ``t``."""

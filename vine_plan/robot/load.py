@@ -71,6 +71,7 @@ def _read_canopen(cr: Table, channels: dict) -> CanopenSpec:
         sub = {ch: sr.integer(ch, lo=1, hi=254) for ch in channels}
         sr.finish()
     out = CanopenSpec(
+        drive=cr.string("drive", default=d.drive, max_len=100),
         axis_node_ids=ids,
         io_node_id=io_id,
         heartbeat_ms=cr.integer("heartbeat_ms", lo=1, hi=65535, default=d.heartbeat_ms),

@@ -47,8 +47,11 @@ class PressureChannel:
 
 @dataclass(frozen=True)
 class CanopenSpec:
-    """How the robot sits on its CAN bus (EPOS2 drives and a CiA 401 analog I/O node)."""
+    """How the robot sits on its CAN bus (five CiA 402 drives and a CiA 401 analog I/O node)."""
 
+    drive: str = "epos2"
+    """The drives' profile (:mod:`vine_plan.exec.canopen.profile`): ``epos2`` (maxon EPOS2, paper
+    S5.5) or another registered one."""
     axis_node_ids: tuple[int, ...] = (1, 2, 3, 4, 5)
     """Node IDs of the drives, axis order tail, w1..w4."""
     io_node_id: int = 6
@@ -271,6 +274,7 @@ class RobotSpec:
             "gravity_dir": list(self.gravity_dir),
             "roll_deg": [round(r / DEG, 9) for r in self.rolls_rad],
             "canopen": {
+                "drive": self.canopen.drive,
                 "axis_node_ids": list(self.canopen.axis_node_ids),
                 "io_node_id": self.canopen.io_node_id,
                 "heartbeat_ms": self.canopen.heartbeat_ms,

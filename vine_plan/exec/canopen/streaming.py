@@ -21,9 +21,8 @@ from __future__ import annotations
 import numpy as np
 
 from vine_plan.errors import InvalidInputError
-from vine_plan.exec.cia402 import IPM_BUFFER_RECORDS, IPM_MIN_RECORDS
-from vine_plan.exec.pvt import PvtPoints
-from vine_plan.planning.timing import MOTOR_DT
+from vine_plan.exec.canopen.pvt import IPM_BUFFER_RECORDS, IPM_MIN_RECORDS, PvtPoints
+from vine_plan.plan import MOTOR_DT
 
 
 class SyncPeriods:

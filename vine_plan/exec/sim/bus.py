@@ -1,10 +1,12 @@
-"""EPOS2 drives and a CiA 401 analog I/O node, simulated as canopen ``LocalNode``s.
+"""Five CiA 402 drives (of the robot's drive profile) and a CiA 401 analog I/O node, simulated as
+canopen ``LocalNode``s.
 
-The protocol (controlwords, statuswords, object dictionaries) is
-:mod:`vine_plan.exec.cia402`, shared with the real backend; one drive's own logic (CiA 402
-state machine with quick-stop option codes, quick-stop ramp at 0x6085, PDO COB-ID valid bit
-and transmission type, consumer heartbeat 0x1016 with the abort-connection reaction 0x6007)
-is :class:`vine_plan.exec.epos2_drive.SimDrive`.
+The protocol (controlwords, statuswords) is :mod:`vine_plan.exec.canopen.cia402` and the
+object dictionaries the profile's (:mod:`vine_plan.exec.canopen.profile`), shared with the real
+backend; one drive's own logic (CiA 402 state machine with quick-stop option codes, quick-stop
+ramp at 0x6085, PDO COB-ID valid bit and transmission type, consumer heartbeat 0x1016 with the
+abort-connection reaction 0x6007) is :class:`vine_plan.exec.sim.drive.SimDrive`, a vendor's own
+modes a subclass of it (:data:`SIM_DRIVES`; EPOS2: :class:`vine_plan.exec.sim.epos2.Epos2SimDrive`).
 
 :class:`SimulatedDrives` puts five drives and the I/O node on a python-can bus (the
 ``virtual`` interface in tests). Each drive decodes its RPDOs by the mappings written to it
@@ -16,10 +18,11 @@ watchdog thread supervises the host's heartbeat on the drives' own clock. The sh
 :class:`vine_plan.exec.twin.TwinPhysics` is stepped once per SYNC, so the CANopen backend
 is tested on the wire protocol, frame by frame.
 
-The drives speak Position Mode (−1, a setpoint 0x2062 applied at each SYNC), Interpolated
+EPOS2 drives speak Position Mode (−1, a setpoint 0x2062 applied at each SYNC), Interpolated
 Position Mode (7: PVT records by RPDO2 into a 64-record FIFO, interpolated on the drive's
-own clock of one SYNC per period, see :mod:`vine_plan.exec.epos2_ipm`) and Homing Mode (6,
-method 35: position actual := Home Position 0x2081 without motion). With ``power_cycled``
+own clock of one SYNC per period, see :mod:`vine_plan.exec.sim.epos2_ipm`) and Homing Mode (6,
+method 35: position actual := Home Position 0x2081 without motion); a generic CiA 402 drive
+its profile's streamed mode (cyclic synchronous position, 0x607A) and homing method 37. With ``power_cycled``
 every drive starts at position 0 while the twin stands at the start pose (incremental
 encoders after a power cycle): each drive reports the twin's encoder counts minus its
 offset (:attr:`SimDrive.offset`), which homing sets; :meth:`SimulatedDrives.encoder_counts`
@@ -33,7 +36,7 @@ drive repeats its setpoint; two or more: all but the last are lost). A bus time 
 itself) charges each CAN 2.0A frame (47 + 8·dlc) bits and worst-case stuffing at the
 bitrate; :meth:`SimulatedDrives.bus_load` is the busy fraction of each SYNC period.
 
-Attached to :class:`vine_plan.exec.canopen.CanopenBackend` as ``simulated``, it also
+Attached to :class:`vine_plan.exec.canopen.backend.CanopenBackend` as ``simulated``, it also
 offers the backend's simulator hooks: :attr:`true_state`, :meth:`measure_tip`,
 :meth:`inject`, :meth:`on_fault_reset` and :meth:`close`.
 """
@@ -49,23 +52,25 @@ from collections import Counter, deque
 import can
 import numpy as np
 
-from vine_plan.exec.cia402 import (
+from vine_plan.exec.canopen.cia402 import (
     EMCY_DRIVE_FAULT,
     EMCY_FOLLOWING_ERROR,
     HEARTBEAT_COB,
-    POSITION_MODE,
     RPDO1_COB,
     RPDO2_COB,
     SW,
     SYNC_COB,
-    drive_od,
     io_od,
 )
-from vine_plan.exec.epos2_drive import SimDrive
+from vine_plan.exec.canopen.profile import drive_profile
+from vine_plan.exec.sim.drive import SimDrive
+from vine_plan.exec.sim.epos2 import Epos2SimDrive
 from vine_plan.exec.twin import TwinConfig, TwinPhysics
-from vine_plan.planning.timing import MOTOR_DT
+from vine_plan.plan import MOTOR_DT
 from vine_plan.units import KPA
 
+SIM_DRIVES: dict[str, type[SimDrive]] = {"epos2": Epos2SimDrive}
+"""Drive profile name → its simulated drive; a profile not named here gets the generic CiA 402 one."""
 DRILLS = ("drive-fault", "following-error", "heartbeat-loss", "nmt-stop", "stale-tpdo", "pressure-stuck")
 """Faults :meth:`SimulatedDrives.inject` knows."""
 
@@ -131,7 +136,7 @@ def _mapping(node, base: int) -> list[tuple[int, int, int]]:
 
 
 class SimulatedDrives:
-    """Five EPOS2 drives and an I/O node on a python-can bus, driving the twin's physics."""
+    """Five drives (of the robot's profile) and an I/O node on a python-can bus, driving the twin's physics."""
 
     def __init__(
         self,
@@ -176,14 +181,16 @@ class SimulatedDrives:
         self.hb_seen: dict[int, float] = {}
         """Producer node id → monotonic time of its last heartbeat (as the drives' consumers see it)."""
         self._hb_subscribed: set[int] = set()
+        profile = drive_profile(spec.drive)
+        drive_cls = SIM_DRIVES.get(profile.name, SimDrive)
         for axis, nid in enumerate(node_ids):
-            node = canopen.LocalNode(nid, drive_od(nid))
+            node = canopen.LocalNode(nid, profile.object_dictionary(nid))
             self.net.add_node(node)
-            d = SimDrive(node, axis, robot.counts_per_rev)
+            d = drive_cls(node, axis, profile, robot.counts_per_rev)
             d.lag_s = self.twin.cfg.lag_s
             d.offset = int(start_counts[axis]) if power_cycled else 0
             d.set(0x6064, int(start_counts[axis]) - d.offset, "<i")
-            d.set(0x2062, int(start_counts[axis]) - d.offset, "<i")
+            d.set(profile.setpoint_index, int(start_counts[axis]) - d.offset, "<i")
             d.set(0x6041, SW["SWITCH ON DISABLED"], "<H")
             d.publish()
             node.add_write_callback(self._on_write(d))
@@ -311,8 +318,7 @@ class SimulatedDrives:
                     if d.latched[n] is not None and d.node.nmt.state == "OPERATIONAL":
                         self._apply(d, n, d.latched[n])
                     d.latched[n] = None
-                cmd = d.get(0x2062, "<i") if d.mode == POSITION_MODE else None
-                demand[d.axis] = d.setpoint(cmd, int(enc[d.axis]) - d.offset, MOTOR_DT)
+                demand[d.axis] = d.setpoint(d.commanded(), int(enc[d.axis]) - d.offset, MOTOR_DT)
                 sp[d.axis] = demand[d.axis] + d.offset
             if self.io_latched is not None and self.io.nmt.state == "OPERATIONAL":
                 self._decode(self.io, 0x1600, self.io_latched)
@@ -337,7 +343,7 @@ class SimulatedDrives:
                 if abs(err) > d.get(0x6065, "<I") and d.state in ("OPERATION ENABLED", "QUICK STOP ACTIVE"):
                     d.fault(EMCY_FOLLOWING_ERROR)
                 d.measured(int(enc[d.axis]) - d.offset, MOTOR_DT)
-                d.set(0x20F4, max(-32768, min(32767, err)), "<h")
+                d.report_following_error(err)
             offsets = np.array([d.offset for d in self.drives], np.int64)
             states = tuple(d.state for d in self.drives)
             self.history.append((self.sync_count, enc - offsets, states, demand))

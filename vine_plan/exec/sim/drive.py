@@ -1,15 +1,18 @@
-"""One simulated EPOS2 drive: CiA 402 state machine, quick-stop ramp, PDO contract, heartbeat consumer,
-Interpolated Position Mode and homing.
+"""One simulated CiA 402 drive of a drive profile: state machine, quick-stop ramp, PDO contract,
+heartbeat consumer, the profile's SYNC-streamed position mode and homing on the current position.
 
-:class:`SimDrive` wraps a canopen ``LocalNode`` (its object dictionary is
-:func:`vine_plan.exec.cia402.drive_od`) and holds what the drive decides on its own:
+:class:`SimDrive` wraps a canopen ``LocalNode`` (its object dictionary is the profile's,
+:meth:`vine_plan.exec.canopen.profile.DriveProfile.object_dictionary`) and holds what the drive
+decides on its own, reading the vendor's facts (setpoint and following-error objects, homing
+method and home position object, the unit of 0x6085) from the profile; a vendor's own modes are
+a subclass (EPOS2's interpolated position mode: :class:`vine_plan.exec.sim.epos2.Epos2SimDrive`):
 
 - the CiA 402 state machine from the controlword, with the quick-stop option code 0x605A
   (0-4: stop, then SWITCH ON DISABLED; 5-8: stop and stay in QUICK STOP ACTIVE, from which
   only 'enable operation' returns to OPERATION ENABLED);
-- the quick stop itself: a ramp at the quick-stop deceleration 0x6085 (rpm/s of the motor
-  shaft, the EPOS2's unit, turned into counts/s² by the drive's encoder resolution) from the
-  velocity the motor had, not a stop within one period;
+- the quick stop itself: a ramp at the quick-stop deceleration 0x6085 (in the profile's unit:
+  rpm/s of the motor shaft on an EPOS2, turned into counts/s² by the drive's encoder resolution)
+  from the velocity the motor had, not a stop within one period;
 - the PDO contract of CiA 301: an RPDO or TPDO whose COB-ID (0x1400:1 / 0x1800:1) has the
   invalid bit 31 set is neither received nor sent; an RPDO is applied at the next SYNC when
   its transmission type (0x1400:2) is synchronous (0-240). An asynchronous RPDO (254/255)
@@ -23,25 +26,22 @@ Interpolated Position Mode and homing.
   Enabling operation while no producer is supervised faults with EMCY 0x6320: a drive that
   would keep moving after its host died is treated as mis-configured (a contract of these
   simulated drives; a real EPOS2 would just not supervise);
-- RPDO2 (0x1401/0x1601) carries PVT records (0x20C1) for Interpolated Position Mode, under
-  the same COB-ID and NMT rules as RPDO1: asynchronous (254/255), each frame enters the FIFO
-  on arrival; synchronous (0-240), as CiA 301 has it, the frame is latched and only the last
-  one received before a SYNC is applied at that SYNC (a backend that configures it so loses
-  records, and fails by the consequences); reserved types fault like RPDO1's. TPDO2
-  (0x1801/0x1A01) is sent on SYNC by the same rules as TPDO1;
-- Interpolated Position Mode (7, PVT sub-mode 0x60C0 = −1), interpolated by
-  :class:`vine_plan.exec.epos2_ipm.PvtBuffer` while OPERATION ENABLED with controlword bit 4
-  set: its rising edge starts the motion (another sub-mode faults with EMCY 0x6320, fewer
-  than two records is an underflow), clearing it holds the demand; underflow (EMCY 0x8A80) and
-  overflow (EMCY 0x8A81) are faults; a quick stop ramps as in Position Mode and clears the
-  FIFO, a fault reset clears the FIFO and the errors. Statusword bit 12 while interpolating,
-  bit 10 once the last record (time 0) is reached; 0x60C4:2 and 0x20C4:3 kept up to date;
-- Homing Mode (6), method 35 only (another faults with EMCY 0x6320): the rising edge of bit 4
-  makes the position actual 0x6064 the Home Position 0x2081 at once, without motion
-  (statusword bits 12 and 10: homing attained, target reached); in mode 6 the motor holds;
+- RPDO2 (0x1401/0x1601), under the same COB-ID and NMT rules as RPDO1: asynchronous
+  (254/255), each frame is applied on arrival; synchronous (0-240), as CiA 301 has it, the
+  frame is latched and only the last one received before a SYNC is applied at that SYNC;
+  reserved types fault like RPDO1's. TPDO2 (0x1801/0x1A01) is sent on SYNC by the same rules
+  as TPDO1;
+- the profile's ``position`` mode (EPOS2 Position Mode −1 with 0x2062; CiA 402 cyclic
+  synchronous position 8 with 0x607A): the setpoint object, as RPDO1 left it, is the demand of
+  each SYNC;
+- Homing Mode (6), the profile's method only (another faults with EMCY 0x6320): the rising
+  edge of bit 4 makes the position actual 0x6064 the profile's home position object (EPOS2
+  0x2081, CiA 402 0x607C) at once, without motion (statusword bits 12 and 10: homing attained,
+  target reached); in mode 6 the motor holds;
 - an encoder offset (:attr:`SimDrive.offset`): every position the drive reports or is given
-  (0x6064, 0x2062, PVT records, the quick-stop ramp) is in its own coordinates, the twin's
-  encoder counts minus the offset (a power cycle zeroes incremental encoders; homing moves it).
+  (0x6064, the setpoint, a vendor mode's records, the quick-stop ramp) is in its own
+  coordinates, the twin's encoder counts minus the offset (a power cycle zeroes incremental
+  encoders; homing moves it).
 """
 
 from __future__ import annotations
@@ -50,44 +50,40 @@ import math
 import struct
 import time
 
-from vine_plan.exec.cia402 import (
+from vine_plan.exec.canopen.cia402 import (
     EMCY_HEARTBEAT,
-    EMCY_IPM_OVERFLOW,
-    EMCY_IPM_UNDERFLOW,
     EMCY_PARAMETER,
-    HOMING_ACTUAL_POSITION,
     HOMING_MODE,
-    IPM_BUFFER_RECORDS,
-    IPM_MIN_RECORDS,
-    IPM_MODE,
-    IPM_SUBMODE_PVT,
-    POSITION_MODE,
     QS_STAYS,
     SW,
-    SW_IP_MODE_ACTIVE,
+    SW_BIT12,
     SW_TARGET_REACHED,
 )
-from vine_plan.exec.epos2_ipm import PvtBuffer
-from vine_plan.exec.pvt import rpm_to_counts_s
-from vine_plan.planning.timing import MOTOR_DT
+from vine_plan.plan import MOTOR_DT
 
 
 class SimDrive:
-    """A simulated EPOS2 drive's own logic around its ``LocalNode``."""
+    """A simulated CiA 402 drive's own logic around its ``LocalNode`` (the profile's facts)."""
 
-    def __init__(self, node, axis: int, counts_per_rev: float = 1.0) -> None:
+    HOLD_MODES: tuple[int, ...] = (HOMING_MODE,)
+    """Modes in which an enabled drive holds its last demand when it has none of its own."""
+
+    def __init__(self, node, axis: int, profile, counts_per_rev: float = 1.0) -> None:
         self.node = node
         self.axis = axis
+        self.profile = profile
+        """The drive profile whose drive this is (:class:`vine_plan.exec.canopen.profile.DriveProfile`)."""
+        self.counts_per_rev = counts_per_rev
+        self.stream_mode = profile.modes["position"]
+        """The mode whose setpoint object each SYNC applies."""
         self.latched: dict[int, bytes | None] = {1: None, 2: None}
         """RPDO n → the synchronous frame waiting for the next SYNC."""
         self.offset = 0
         """Encoder offset: the drive's position = the twin's encoder counts − offset [counts]."""
-        self.ipm = PvtBuffer(counts_per_rev)
-        """The PVT FIFO and interpolator of Interpolated Position Mode."""
         self.homed = False
         """Homing attained (method 35 done) since the last homing start."""
         self.rpdo1_new = 0
-        """RPDO1 frames received since the last SYNC while OPERATION ENABLED in Position Mode."""
+        """RPDO1 frames received since the last SYNC while OPERATION ENABLED in the streamed mode."""
         self.state = "SWITCH ON DISABLED"
         self.last_cw = 0
         self.alive = True
@@ -123,49 +119,34 @@ class SimDrive:
         return struct.unpack(fmt, self.node.get_data(index, sub))[0]
 
     @property
-    def records_dropped(self) -> int:
-        """PVT records refused (FIFO disabled by 0x60C4:6 = 0, or overflowing)."""
-        return self.ipm.records_dropped
-
-    @property
     def mode(self) -> int:
         """Modes of operation display 0x6061."""
         return self.get(0x6061, "<b")
 
+    def mode_bits(self) -> int:
+        """Statusword bits 10 and 12 of the mode (Homing Mode: homing attained, target reached)."""
+        if self.mode == HOMING_MODE and self.homed:
+            return SW_BIT12 | SW_TARGET_REACHED
+        return 0
+
     def publish(self) -> None:
-        """Statusword 0x6041 (state, plus the mode's bits 10 and 12), buffer fill 0x60C4:2, status 0x20C4:3."""
+        """Statusword 0x6041: the state, plus the mode's bits 10 and 12 while OPERATION ENABLED."""
         sw = SW[self.state]
         if self.state == "OPERATION ENABLED":
-            mode = self.mode
-            if mode == HOMING_MODE and self.homed:
-                sw |= SW_IP_MODE_ACTIVE | SW_TARGET_REACHED  # homing attained, target reached
-            elif mode == IPM_MODE:
-                sw |= (SW_IP_MODE_ACTIVE if self.ipm.active else 0) | (SW_TARGET_REACHED if self.ipm.reached else 0)
+            sw |= self.mode_bits()
         self.set(0x6041, sw, "<H")
-        self.set(0x60C4, len(self.ipm), "<I", 2)
-        self.set(0x20C4, self.ipm.status(self.get(0x20C4, "<H", 1), self.get(0x20C4, "<H", 2)), "<H", 3)
 
     def written(self, index: int, sub: int, data: bytes) -> None:
         """An object was written (by SDO, or by an RPDO when it is applied): the drive's reaction."""
         if index == 0x6060:  # the drive reports the mode it accepted
-            mode = struct.unpack("<b", data)[0]
-            self.set(0x6061, mode, "<b")
-            if mode != IPM_MODE:
-                self.ipm.active = False
+            self.set(0x6061, struct.unpack("<b", data)[0], "<b")
+            self.mode_selected()
             self.publish()
         elif index == 0x6040:
             self.controlword(struct.unpack("<H", data)[0])
-        elif index == 0x20C1:
-            self.push_record(struct.unpack("<Q", data)[0])
-        elif index == 0x60C4 and sub == 6 and data[0] in (0, 1):
-            self.ipm.set_enabled(data[0] == 1)
-            self.publish()
 
-    def push_record(self, value: int) -> None:
-        """A PVT record for the FIFO (overflow: EMCY 0x8A81 and fault)."""
-        if not self.ipm.push(value):
-            self.fault(EMCY_IPM_OVERFLOW, f"PVT record into a full FIFO ({IPM_BUFFER_RECORDS} records)")
-        self.publish()
+    def mode_selected(self) -> None:
+        """After 0x6060 was written (a vendor mode may stop)."""
 
     @property
     def qs_option(self) -> int:
@@ -192,11 +173,15 @@ class SimDrive:
         self.node.emcy.send(code, 0x01)
         return True
 
+    def entering(self, s: str) -> None:
+        """Before the state becomes ``s`` (a vendor mode may stop or clear its buffer)."""
+
+    def fault_reset(self) -> None:
+        """At a fault reset (a vendor mode may clear its buffer and errors)."""
+
     def _enter(self, s: str) -> None:
-        if s != "OPERATION ENABLED":
-            self.ipm.active = self.ipm.reached = False
+        self.entering(s)
         if s == "QUICK STOP ACTIVE" and self.state != s:
-            self.ipm.clear()
             # the ramp starts at the motor's own velocity (not a demand that jumped after a stalled
             # host), from where a first-order-lag follower at that velocity has its demand
             self.qs_vel = self.vel
@@ -212,7 +197,7 @@ class SimDrive:
         self.last_cw = cw
         if s == "FAULT":
             if cw & 0x80 and not last & 0x80:
-                self.ipm.reset()
+                self.fault_reset()
                 self._enter("SWITCH ON DISABLED")
             return
         enabled = ("READY TO SWITCH ON", "SWITCHED ON", "OPERATION ENABLED", "QUICK STOP ACTIVE")
@@ -241,30 +226,19 @@ class SimDrive:
         self.publish()
 
     def _bit4(self, on: bool, rising: bool) -> None:
-        """Controlword bit 4 in OPERATION ENABLED: homing start (mode 6), enable IP mode (mode 7)."""
-        mode = self.mode
-        if mode == HOMING_MODE and rising:
+        """Controlword bit 4 in OPERATION ENABLED: homing start (mode 6); a vendor mode's meaning."""
+        if self.mode == HOMING_MODE and rising:
             self._home()
-        elif mode == IPM_MODE and rising:
-            sub = self.get(0x60C0, "<h")
-            if sub != IPM_SUBMODE_PVT:
-                self.fault(EMCY_PARAMETER, f"interpolation sub mode {sub} is not PVT ({IPM_SUBMODE_PVT})")
-            elif not self.ipm.start():
-                n = len(self.ipm)
-                self.fault(
-                    EMCY_IPM_UNDERFLOW, f"IP mode enabled with {n} record(s) in the FIFO ({IPM_MIN_RECORDS} needed)"
-                )
-        elif mode == IPM_MODE and not on:
-            self.ipm.active = False  # interpolation stopped: the demand holds
 
     def _home(self) -> None:
-        """Homing method 35: the position actual becomes the Home Position 0x2081, without motion."""
+        """Homing on the current position (the profile's method): the position actual becomes the
+        profile's home position object, without motion."""
         self.homed = False
-        method = self.get(0x6098, "<b")
-        if method != HOMING_ACTUAL_POSITION:
-            self.fault(EMCY_PARAMETER, f"homing method {method} is not simulated (only {HOMING_ACTUAL_POSITION})")
+        method, want = self.get(0x6098, "<b"), self.profile.home_method
+        if method != want:
+            self.fault(EMCY_PARAMETER, f"homing method {method} is not simulated (only {want})")
             return
-        home = self.get(0x2081, "<i")
+        home = self.get(self.profile.home_position_index, "<i")
         delta = self.get(0x6064, "<i") - home
         self.offset += delta
         self.set(0x6064, home, "<i")
@@ -320,15 +294,26 @@ class SimDrive:
             return False
         if ttype >= 254:
             return True
-        if n == 1 and self.state == "OPERATION ENABLED" and self.mode == POSITION_MODE:
+        if n == 1 and self.state == "OPERATION ENABLED" and self.mode == self.stream_mode:
             self.rpdo1_new += 1
         self.latched[n] = bytes(data)  # synchronous: the last frame before the SYNC wins
         return False
 
     def setpoints_received(self) -> int:
-        """At a SYNC: RPDO1 frames since the last one (−1 when not OPERATION ENABLED in Position Mode)."""
+        """At a SYNC: RPDO1 frames since the last one (−1 when not OPERATION ENABLED in the streamed mode)."""
         n, self.rpdo1_new = self.rpdo1_new, 0
-        return n if self.state == "OPERATION ENABLED" and self.mode == POSITION_MODE else -1
+        return n if self.state == "OPERATION ENABLED" and self.mode == self.stream_mode else -1
+
+    def commanded(self) -> int | None:
+        """The streamed mode's setpoint object (None in another mode)."""
+        return self.get(self.profile.setpoint_index, "<i") if self.mode == self.stream_mode else None
+
+    def report_following_error(self, err: int) -> None:
+        """The profile's following error actual object."""
+        if self.profile.following_error_type == "i16":
+            self.set(self.profile.following_error_index, max(-32768, min(32767, err)), "<h")
+        else:
+            self.set(self.profile.following_error_index, max(-(2**31), min(2**31 - 1, err)), "<i")
 
     def tpdo_cob(self, sync_count: int, now: float, n: int = 1) -> int | None:
         """COB-ID to send TPDO n on at this SYNC, or None (invalid, muted, not due, not OPERATIONAL)."""
@@ -362,19 +347,15 @@ class SimDrive:
 
     def _setpoint(self, commanded: int | None, enc: int, dt: float) -> int:
         if self.state == "OPERATION ENABLED":
-            if commanded is not None:  # Position Mode: the setting value 0x2062
+            if commanded is not None:  # the streamed mode: its setpoint object
                 return commanded
-            mode = self.mode
-            if mode == IPM_MODE and self.ipm.active:
-                demand = self.ipm.step(dt)
-                if demand is not None:
-                    return round(demand)
-                self.fault(EMCY_IPM_UNDERFLOW, f"FIFO ran out while interpolating ({len(self.ipm)} record(s) left)")
-                return enc
-            if mode in (IPM_MODE, HOMING_MODE) and self.demand is not None:
-                return round(self.demand)  # not interpolating / homing: hold the demand
+            own = self.mode_setpoint(enc, dt)
+            if own is not None:
+                return own
+            if self.mode in self.HOLD_MODES and self.demand is not None:
+                return round(self.demand)  # homing, a vendor mode not moving: hold the demand
         if self.state == "QUICK STOP ACTIVE" and self.qs_pos is not None:
-            dec = float(rpm_to_counts_s(self.get(0x6085, "<I"), self.ipm.counts_per_rev))  # rpm/s -> counts/s²
+            dec = self.profile.deceleration_counts_s2(self.get(0x6085, "<I"), self.counts_per_rev)  # -> counts/s²
             v = self.qs_vel
             abrupt = dec <= 0 or self.qs_option in (0, 3, 4)  # coast / current or voltage limit: no ramp
             v_new = 0.0 if abrupt else (max(0.0, abs(v) - dec * dt) * (1 if v > 0 else -1))
@@ -384,6 +365,10 @@ class SimDrive:
                 self._enter("SWITCH ON DISABLED")
             return round(self.qs_pos)
         return enc  # disabled, stopped or in fault: hold
+
+    def mode_setpoint(self, enc: int, dt: float) -> int | None:
+        """A vendor mode's demand this period while OPERATION ENABLED (None: none of its own)."""
+        return None
 
     def measured(self, enc: int, dt: float) -> None:
         """Record the encoder after a period (velocity estimate for the quick-stop ramp)."""

@@ -1,24 +1,24 @@
 """Interpolated Position Mode of one simulated EPOS2 drive: the PVT record FIFO and its interpolator.
 
 :class:`PvtBuffer` is what a drive in IPM (0x6060 = 7, PVT sub-mode 0x60C0 = −1) holds on
-its own, with the facts and readings of :mod:`vine_plan.exec.cia402`:
+its own, with the facts and readings of :mod:`vine_plan.exec.canopen.epos2` and :mod:`vine_plan.exec.canopen.pvt`:
 
-- a FIFO of :data:`~vine_plan.exec.cia402.IPM_BUFFER_RECORDS` records, each decoded by
-  :func:`vine_plan.exec.pvt.unpack_record` (position [counts, drive coordinates], velocity
-  [rpm] → counts/s by :func:`~vine_plan.exec.pvt.rpm_to_counts_s`, time [ms] to the next
+- a FIFO of :data:`~vine_plan.exec.canopen.pvt.IPM_BUFFER_RECORDS` records, each decoded by
+  :func:`vine_plan.exec.canopen.pvt.unpack_record` (position [counts, drive coordinates], velocity
+  [rpm] → counts/s by :func:`~vine_plan.exec.canopen.pvt.rpm_to_counts_s`, time [ms] to the next
   point). "Buffer clear" 0x60C4:6 = 0 empties the FIFO and refuses records (they are
   counted in :attr:`PvtBuffer.records_dropped`), 1 enables it; a record into a full FIFO
   is an overflow error;
-- the interpolation: started with at least :data:`~vine_plan.exec.cia402.IPM_MIN_RECORDS`
+- the interpolation: started with at least :data:`~vine_plan.exec.canopen.pvt.IPM_MIN_RECORDS`
   records, τ = 0 on record 0; each drive period the demand is the Hermite cubic
-  (:func:`~vine_plan.exec.pvt.hermite`) from the FIFO head to the next record at τ, then τ
+  (:func:`~vine_plan.exec.canopen.pvt.hermite`) from the FIFO head to the next record at τ, then τ
   advances by the period; when τ reaches the head's time the head is consumed. A head with
   time 0 ends the motion there (target reached); a head with a time but no next record is an
   underflow error;
-- the buffer status 0x20C4:3 (:data:`~vine_plan.exec.cia402.IPM_STATUS` bits): warnings
+- the buffer status 0x20C4:3 (:data:`~vine_plan.exec.canopen.epos2.IPM_STATUS` bits): warnings
   from the levels 0x20C4:1/2, errors latched until :meth:`PvtBuffer.reset`.
 
-The drive (:class:`vine_plan.exec.epos2_drive.SimDrive`) decides what an error does (EMCY
+The drive (:class:`vine_plan.exec.sim.epos2.Epos2SimDrive`) decides what an error does (EMCY
 and the fault reaction) and when the interpolation runs (OPERATION ENABLED, mode 7, bit 4).
 """
 
@@ -26,8 +26,8 @@ from __future__ import annotations
 
 from collections import deque
 
-from vine_plan.exec.cia402 import IPM_BUFFER_RECORDS, IPM_MIN_RECORDS, IPM_STATUS
-from vine_plan.exec.pvt import hermite, rpm_to_counts_s, unpack_record
+from vine_plan.exec.canopen.epos2 import IPM_STATUS
+from vine_plan.exec.canopen.pvt import IPM_BUFFER_RECORDS, IPM_MIN_RECORDS, hermite, rpm_to_counts_s, unpack_record
 
 _EPS_S = 1e-9
 """Tolerance of the segment-end comparison (τ accumulates periods in floating point) [s]."""

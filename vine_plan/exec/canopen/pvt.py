@@ -11,7 +11,7 @@ five drives get points at the same sample times, so one record index is one time
 drive. The last point's time is 0: the motion ends there and the drive holds it.
 
 A record is 8 bytes, little-endian: position INTEGER32 [counts], velocity INTEGER24
-(:data:`vine_plan.exec.cia402.IPM_VELOCITY_UNIT`: rpm of the motor shaft), time UNSIGNED8
+(:data:`IPM_VELOCITY_UNIT`: rpm of the motor shaft), time UNSIGNED8
 [ms] to the next point. :func:`pack_record` / :func:`unpack_record` are that layout, used
 by the backend that sends records and by the simulated drives that receive them.
 """
@@ -22,15 +22,30 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vine_plan.exec.cia402 import IPM_RECORD_MAX_MS
-from vine_plan.planning.timing import MOTOR_DT
+from vine_plan.plan import MOTOR_DT
 from vine_plan.units import MM
+
+# ---------------------------------------------------------------------- interpolated position mode
+# Facts from maxon's application note "Interpolation Position Mode" (EPOS2, December 2008), as
+# the issue quotes it: a FIFO of 64 PVT records, 8 bytes each (position INTEGER32 [counts], velocity
+# INTEGER24, time UNSIGNED8 [ms]), at least two records while interpolation is active, else a
+# queue-underflow emergency and the fault reaction. Our reading of the EPOS2 firmware specification
+# for the rest (sub-indices, status bits, the velocity unit, time 0 ending a motion) is marked
+# "reading" below and is what the simulated drives enforce: confirm it on the first real drive.
+IPM_BUFFER_RECORDS = 64
+"""FIFO capacity of an EPOS2 in IPM [records] (0x60C4:1)."""
+IPM_MIN_RECORDS = 2
+"""Records the FIFO must hold while interpolating (the segment being interpolated and the next)."""
+IPM_RECORD_MAX_MS = 255
+"""Longest record time (UNSIGNED8) [ms]."""
+IPM_VELOCITY_UNIT = "rpm"
+"""Reading: a PVT record's velocity is in rpm of the motor shaft (counts/s x 60 / counts_per_rev)."""
 
 PVT_TOLERANCE_MM = 0.02
 """Largest distance between the drive's interpolated position and any plan sample [mm]."""
 MAX_SPACING_TICKS = 10
 """Longest spacing of two points [motor periods] (100 ms, below the record time's
-:data:`~vine_plan.exec.cia402.IPM_RECORD_MAX_MS`: a 300 ms buffer
+:data:`IPM_RECORD_MAX_MS`: a 300 ms buffer
 holds at least three points)."""
 assert MAX_SPACING_TICKS * round(MOTOR_DT * 1000) <= IPM_RECORD_MAX_MS
 INT24_MAX = 2**23 - 1

@@ -1,34 +1,36 @@
-"""CANopen backend: five Maxon EPOS2 drives and an analog I/O node over python-can.
+"""CANopen backend: five CiA 402 drives and an analog I/O node over python-can.
 
-Two drive modes (``drive_mode``):
+What is vendor-specific comes from the robot's drive profile (``canopen.drive``; see
+:mod:`vine_plan.exec.canopen.profile`; maxon EPOS2 by default, :mod:`vine_plan.exec.canopen.epos2`).
+Two kinds of drive mode (``drive_mode``):
 
-- ``ipm`` (default): EPOS2 Interpolated Position Mode, PVT sub-mode. The motion's PVT points
-  (:mod:`vine_plan.exec.pvt`) are sent ahead as RPDO2 records, keeping ``buffer_depth_s`` of
-  motion in every drive's FIFO (:class:`vine_plan.exec.streaming.PvtFeeder`); the drives
-  interpolate on their own clock, all started on one SYNC. SYNC comes from the bus's cyclic
-  sender (the kernel's on SocketCAN), not from the streaming loop; it only paces feedback.
-  Buffer status 0x20C4:3 and fill 0x60C4:2 come back by TPDO2 on every SYNC.
-- ``position``: EPOS2 Position Mode (−1), one setpoint per SYNC period: the loop sends the
-  five RPDOs and then the SYNC itself, so every SYNC applies exactly the setpoint sent for it;
-  :class:`vine_plan.exec.streaming.SyncPeriods` counts the periods that got none or two.
+- a SYNC-streamed mode (``position``: EPOS2 Position Mode −1, CiA 402 cyclic synchronous
+  position 8): one setpoint per SYNC period: the loop sends the five RPDOs and then the SYNC
+  itself, so every SYNC applies exactly the setpoint sent for it;
+  :class:`vine_plan.exec.canopen.streaming.SyncPeriods` counts the periods that got none or two.
   Between streams (bring-up, stop confirmation, fault reset) SYNC is cyclic again.
+- a drive-timed mode (``ipm``: EPOS2 Interpolated Position Mode), streamed by the profile's
+  :class:`~vine_plan.exec.canopen.profile.DriveTimedStream`: the motion is sent ahead into the
+  drives' buffers and they interpolate on their own clock. SYNC comes from the bus's cyclic
+  sender (the kernel's on SocketCAN), not from the streaming loop; it only paces feedback.
 
-Bring-up (:mod:`vine_plan.exec.canopen_setup`) per drive: NMT pre-operational; identity,
-host heartbeat supervision (0x1016), stop reactions (0x6007, 0x605A, 0x6085) and the
-following-error window (0x6065), each read back; the mode's PDOs; NMT start; CiA 402
-shutdown → switch on → enable operation; with ``home_counts``, homing method 35 sets every
-drive's position actual to the given counts (the state file's, or the plan's start the
-operator confirmed) without motion; then the run's mode is selected and verified on 0x6061.
+Bring-up (:mod:`vine_plan.exec.canopen.setup`) per drive: NMT pre-operational; identity,
+host heartbeat supervision (0x1016), stop reactions (0x6007, 0x605A, 0x6085 in the profile's
+unit) and the following-error window (0x6065), each read back; the mode's PDOs; NMT start;
+CiA 402 shutdown → switch on → enable operation; with ``home_counts``, the profile's homing on
+the current position sets every drive's position actual to the given counts (the state file's,
+or the plan's start the operator confirmed) without motion; then the run's mode is selected and
+verified on 0x6061.
 Heartbeats (with their NMT state), the age of each node's last TPDO and EMCY messages are
 watched. Quick stop and fault reset go by controlword; :meth:`CanopenBackend.confirm_stop`
 waits for the drives to report the stop and standstill, and disables them (disable voltage)
 when they do not in time.
 
 Any python-can interface works (socketcan, pcan, kvaser, slcan, virtual). The protocol
-constants and object dictionaries are :mod:`vine_plan.exec.cia402`. For drills and tests a
-simulator may be attached as ``simulated`` (:class:`Simulator`, implemented by
-:class:`vine_plan.exec.epos2_sim.SimulatedDrives` on the same bus); without one, nothing
-here touches simulation code.
+constants are :mod:`vine_plan.exec.canopen.cia402`. For drills and tests a simulator may be
+attached as ``simulated`` (:class:`Simulator`, implemented by
+:class:`vine_plan.exec.sim.bus.SimulatedDrives` on the same bus); without one, nothing here
+touches simulation code.
 """
 
 from __future__ import annotations
@@ -40,31 +42,27 @@ from typing import Protocol
 import numpy as np
 
 from vine_plan.errors import ExecutionError, InvalidInputError
-from vine_plan.exec import canopen_setup as setup
 from vine_plan.exec.backend import Backend, Feedback, StopReport
-from vine_plan.exec.canopen_stop import confirm_stop
-from vine_plan.exec.cia402 import (
+from vine_plan.exec.canopen import setup
+from vine_plan.exec.canopen.cia402 import (
     ABORT_QUICK_STOP,
     CW_ENABLE,
     CW_FAULT_RESET,
-    CW_IPM_ENABLE,
     CW_QUICK_STOP,
     CW_SHUTDOWN,
     CW_SWITCH_ON,
-    DRIVE_MODES,
     HEARTBEAT_COB,
     HOST_NODE_ID,
-    IPM_MODE,
     QS_OPTION,
     STATE_AFTER,
-    drive_od,
     io_od,
     nmt_state_name,
     state_of_statusword,
 )
-from vine_plan.exec.pvt import pvt_points
-from vine_plan.exec.streaming import PvtFeeder, SyncPeriods
-from vine_plan.planning.timing import MOTOR_DT
+from vine_plan.exec.canopen.profile import drive_profile
+from vine_plan.exec.canopen.stop import confirm_stop
+from vine_plan.exec.canopen.streaming import SyncPeriods
+from vine_plan.plan import MOTOR_DT
 from vine_plan.robot.spec import RobotSpec
 from vine_plan.units import KPA
 
@@ -90,7 +88,7 @@ class Simulator(Protocol):
 
 
 class CanopenBackend(Backend):
-    """EPOS2 drives and a CiA 401 I/O node on a CAN bus."""
+    """CiA 402 drives (of the robot's drive profile) and a CiA 401 I/O node on a CAN bus."""
 
     name = "canopen"
     feedback_delay_ticks = 2  # applied at the next SYNC, reported by TPDO at the one after
@@ -111,7 +109,7 @@ class CanopenBackend(Backend):
         channel: str = "vine_plan",
         bitrate: int = 1_000_000,
         simulated: Simulator | None = None,
-        drive_mode: str = "ipm",
+        drive_mode: str | None = None,
         buffer_depth_s: float = 0.3,
         home_counts=None,
         home_from_state: bool = False,
@@ -120,14 +118,14 @@ class CanopenBackend(Backend):
             import canopen  # noqa: F401
         except ImportError as e:  # pragma: no cover - a core dependency
             raise InvalidInputError("the canopen backend needs canopen and python-can: pip install canopen") from e
-        if drive_mode not in DRIVE_MODES:
-            raise InvalidInputError(f"drive mode {drive_mode!r}: must be one of {', '.join(DRIVE_MODES)}")
         if not 0.15 <= buffer_depth_s <= 2.0:
             raise InvalidInputError(f"IPM buffer depth {buffer_depth_s!r} s: must be from 0.15 to 2 s")
         self.robot = robot
+        self.profile = drive_profile(robot.canopen.drive)
+        """The drives' profile (vendor objects, modes, units, homing)."""
         self.interface, self.channel, self.bitrate = interface, channel, bitrate
-        self.drive_mode, self.mode = drive_mode, DRIVE_MODES[drive_mode]
-        self.drive_timed = self.mode == IPM_MODE
+        self.drive_mode, self.mode = self.profile.mode(drive_mode)
+        self.drive_timed = self.profile.drive_timed(self.mode)
         self.buffer_depth_s = buffer_depth_s
         self.home_counts = None if home_counts is None else np.asarray(home_counts, dtype=np.int64)
         self.home_from_state = home_from_state
@@ -153,21 +151,18 @@ class CanopenBackend(Backend):
         self._tpdo_t = np.zeros(5)
         self._ferr = np.zeros(5, dtype=np.int64)
         self._tpdo_n = np.zeros(5, dtype=np.int64)
-        self._ipm_status = np.zeros(5, dtype=np.int64)
-        self._ipm_fill = np.zeros(5, dtype=np.int64)
         self._io_t = 0.0
         self._samples: list[list[int]] | None = None  # positions per TPDO while a stop is confirmed
         self._enabled = False
         self._stop_confirmed = True
         self._host_hb = None
         self._sync_cyclic = False
-        self._feeder: PvtFeeder | None = None
+        self._streaming = False
         self._tick = 0
-        self._t_start = 0.0
         self.sync_periods = SyncPeriods()
-        """Position mode: SYNC periods missed and doubled by the streaming loop."""
-        self.ipm_stats = {"records_sent": 0, "min_fill": None, "peak_records": 0, "points": 0}
-        """IPM: records and points sent, the peak the FIFO holds, the lowest fill seen while streaming."""
+        """SYNC-streamed modes: SYNC periods missed and doubled by the streaming loop."""
+        self.stream = self.profile.stream(self, self.mode)
+        """The drive-timed stream of the mode (EPOS2 IPM), or None."""
         self.identity: list[tuple[int, int]] = []
         """(vendor ID, product code) each drive reported in 0x1018."""
         self.net = None
@@ -200,7 +195,7 @@ class CanopenBackend(Backend):
 
     def _bring_up(self, canopen) -> np.ndarray:
         for axis, nid in enumerate(self.node_ids):
-            node = canopen.RemoteNode(nid, drive_od(nid))
+            node = canopen.RemoteNode(nid, self.profile.object_dictionary(nid))
             self.net.add_node(node)
             self.nodes.append(node)
             node.nmt.add_heartbeat_callback(self._on_heartbeat(axis))
@@ -219,9 +214,10 @@ class CanopenBackend(Backend):
             node.nmt.state = "PRE-OPERATIONAL"
             setup.configure_safety(self, axis, node)
             setup.select_mode(axis, node, self.mode)
-            setup.configure_mode(self, axis, node, self.mode, self._on_tpdo(axis), self._on_ipm_tpdo(axis))
+            tpdo2 = self.stream.on_tpdo2(axis) if self.stream is not None else self._on_following_error(axis)
+            self.profile.configure_mode(self, axis, node, self.mode, self._on_tpdo(axis), tpdo2)
             actual = node.sdo[0x6064].raw
-            node.sdo[0x2062].raw = actual  # start from where the motor stands
+            self.profile.set_setpoint(node, actual)  # start from where the motor stands
             counts.append(actual)
         t_consumer = time.monotonic()
         self.io.nmt.state = "PRE-OPERATIONAL"
@@ -260,10 +256,10 @@ class CanopenBackend(Backend):
         return self._counts.copy()
 
     def _home(self) -> None:
-        """Homing method 35 on every drive (enabled), then the run's mode again (and its setpoint)."""
+        """The profile's homing on every drive (enabled), then the run's mode again (and its setpoint)."""
         for axis, node in enumerate(self.nodes):
-            setup.home(axis, node, int(self.home_counts[axis]))
-            node.sdo[0x2062].raw = int(self.home_counts[axis])  # position mode resumes from the homed position
+            self.profile.home(axis, node, int(self.home_counts[axis]))
+            self.profile.set_setpoint(node, int(self.home_counts[axis]))  # streaming resumes from the homed position
             setup.select_mode(axis, node, self.mode)
         with self._lock:
             self._counts = self.home_counts.copy()
@@ -315,24 +311,24 @@ class CanopenBackend(Backend):
 
         return cb
 
+    def _on_following_error(self, axis):
+        def cb(pdo):
+            with self._lock:
+                self._ferr[axis] = int(pdo[0].raw)
+
+        return cb
+
     def _on_tpdo(self, axis):
         def cb(pdo):
             with self._lock:
                 self._status[axis] = int(pdo[0].raw)
                 self._counts[axis] = int(pdo[1].raw)
-                self._ferr[axis] = int(pdo[2].raw)
+                if len(pdo) > 2:  # the profile reports its following error here (EPOS2), or in TPDO2
+                    self._ferr[axis] = int(pdo[2].raw)
                 self._tpdo_t[axis] = time.monotonic()
                 self._tpdo_n[axis] += 1
                 if self._samples is not None:
                     self._samples[axis].append(int(pdo[1].raw))
-
-        return cb
-
-    def _on_ipm_tpdo(self, axis):
-        def cb(pdo):
-            with self._lock:
-                self._ipm_status[axis] = int(pdo[0].raw)
-                self._ipm_fill[axis] = int(pdo[1].raw)
 
         return cb
 
@@ -344,10 +340,10 @@ class CanopenBackend(Backend):
 
     # ------------------------------------------------------------------ streaming
     def _send(self, counts, cw: int) -> None:
-        """RPDO1 of every drive: the controlword (and in position mode the setpoint)."""
+        """RPDO1 of every drive: the controlword (and in a SYNC-streamed mode the setpoint)."""
         for axis, node in enumerate(self.nodes):
             node.rpdo[1][0].raw = cw
-            if self.mode != IPM_MODE:
+            if self.stream is None:
                 node.rpdo[1][1].raw = int(counts[axis])
             node.rpdo[1].transmit()
 
@@ -359,47 +355,22 @@ class CanopenBackend(Backend):
         self.io.rpdo[1].transmit()
 
     def start_motion(self, counts) -> None:
-        """Before a stream of ``counts`` (n, 5): IPM clears and enables every FIFO and sends the first
-        ``buffer_depth_s`` of PVT records; position mode takes SYNC over into the loop."""
+        """Before a stream of ``counts`` (n, 5): a drive-timed mode's stream starts (EPOS2 IPM: clears
+        and enables every FIFO and sends the first ``buffer_depth_s`` of records); a SYNC-streamed
+        mode takes SYNC over into the loop."""
         self._tick = 0
-        if self.mode != IPM_MODE:
+        self._streaming = True
+        if self.stream is None:
             self._sync(cyclic=False)
             self.sync_periods = SyncPeriods()
             return
-        points = pvt_points(counts, self.robot.counts_per_m, self.robot.counts_per_rev)
-        self._feeder = PvtFeeder(points, self.buffer_depth_s)
-        self.ipm_stats.update(points=len(points), peak_records=self._feeder.peak_records)
-        for axis, node in enumerate(self.nodes):
-            setup.checked(axis, node, 0x60C4, 6, 0)  # clear the FIFO (and refuse records) ...
-            setup.checked(axis, node, 0x60C4, 6, 1)  # ... then take records again
-        self._feed(0)
-
-    def _feed(self, tick: int) -> None:
-        f = self._feeder
-        for i in f.due(tick):
-            for axis, node in enumerate(self.nodes):
-                node.rpdo[2][0].raw = f.points.record(i, axis)
-                node.rpdo[2].transmit()
-            self.ipm_stats["records_sent"] += 1
+        self.stream.start(counts)
 
     def write(self, counts, pressures_pa=None) -> None:
         if self._cw == CW_ENABLE:
             self._stop_confirmed = False
-        if self.mode == IPM_MODE and self._feeder is not None:
-            if self._tick == 0:
-                self._t_start = time.monotonic()
-                if self._cw == CW_ENABLE:
-                    self._send(counts, CW_IPM_ENABLE)  # every drive starts interpolating on the next SYNC
-            # the drives' time, not the loop's: after a stall the loop catches up tick by tick, but the
-            # records the drives need are those of now + the depth
-            self._feed(max(self._tick, round((time.monotonic() - self._t_start) / MOTOR_DT)))
-            if pressures_pa:
-                self.set_pressures(pressures_pa)
-            if self._tick > self._feeder.depth_ticks and not self._feeder.all_sent:  # the FIFO is primed
-                with self._lock:
-                    low = int(self._ipm_fill.min())
-                m = self.ipm_stats["min_fill"]
-                self.ipm_stats["min_fill"] = low if m is None else min(m, low)
+        if self.stream is not None and self._streaming:
+            self.stream.write(self._tick, counts, pressures_pa)
             self._tick += 1
             return
         self._send(counts, self._cw)
@@ -412,18 +383,18 @@ class CanopenBackend(Backend):
         self._tick += 1
 
     def end_motion(self) -> None:
-        """After the last setpoint of a stream: IPM clears "enable IP mode" (the drives hold their last
-        point); position mode returns SYNC to the cyclic sender."""
-        if self.mode == IPM_MODE and self._feeder is not None and self._cw == CW_ENABLE:
-            self._send(self._counts, CW_ENABLE)
-        self._feeder = None
+        """After the last setpoint of a stream: a drive-timed stream ends (EPOS2 IPM: "enable IP mode"
+        cleared, the drives hold their last point); SYNC returns to the cyclic sender."""
+        if self.stream is not None and self._streaming:
+            self.stream.end()
+        self._streaming = False
         self._sync(cyclic=True)
 
     def timing(self) -> dict:
-        """How the stream kept time: SYNC periods (position mode) or the IPM buffer (IPM)."""
+        """How the stream kept time: SYNC periods (SYNC-streamed modes) or the drive-timed stream's figures."""
         out = {"drive_mode": self.drive_mode}
-        if self.mode == IPM_MODE:
-            out["ipm"] = {**self.ipm_stats, "buffer_depth_ms": round(self.buffer_depth_s * 1e3)}
+        if self.stream is not None:
+            out.update(self.stream.timing())
         else:
             out.update(self.sync_periods.summary())
         return out
@@ -448,10 +419,8 @@ class CanopenBackend(Backend):
                 tpdo_age_s=now - self._tpdo_t,
                 io_age_s=now - self._io_t,
                 drive_following_error=self._ferr.copy(),
-                missed_sync_periods=0 if self.mode == IPM_MODE else self.sync_periods.missed,
-                ipm_status=self._ipm_status.copy() if self.mode == IPM_MODE else None,
-                ipm_fill=self._ipm_fill.copy() if self.mode == IPM_MODE else None,
-                records_unsent=0 if self._feeder is None else len(self._feeder.points) - self._feeder.sent,
+                missed_sync_periods=0 if self.stream is not None else self.sync_periods.missed,
+                extras=None if self.stream is None else self.stream.extras(),
             )
 
     def measure_tip(self):
@@ -464,12 +433,14 @@ class CanopenBackend(Backend):
         with self._lock:
             counts = self._counts.copy()
         self._send(counts, CW_QUICK_STOP)
-        self._feeder = None
+        self._streaming = False
+        if self.stream is not None:
+            self.stream.stop()
         if self.net is not None:
             self._sync(cyclic=True)  # the drives apply the stop and keep reporting on the cyclic SYNC
 
     def confirm_stop(self, timeout_s: float = 1.0) -> StopReport:
-        """See :func:`vine_plan.exec.canopen_stop.confirm_stop`."""
+        """See :func:`vine_plan.exec.canopen.stop.confirm_stop`."""
         return confirm_stop(self, timeout_s)
 
     def fault_reset(self) -> None:

@@ -1,4 +1,4 @@
-"""Confirmed stops on the CANopen bus (for :class:`vine_plan.exec.canopen.CanopenBackend`).
+"""Confirmed stops on the CANopen bus (for :class:`vine_plan.exec.canopen.backend.CanopenBackend`).
 
 After the quick-stop controlword, :func:`confirm_stop` sends a SYNC at once so the drives
 apply it, reaches drives whose PDOs are silent (NMT not OPERATIONAL, stale TPDOs) by SDO,
@@ -12,8 +12,8 @@ from __future__ import annotations
 import time
 
 from vine_plan.exec.backend import StopReport
-from vine_plan.exec.cia402 import CW_DISABLE_VOLTAGE, CW_QUICK_STOP, QS_STAYS, state_of_statusword
-from vine_plan.planning.timing import MOTOR_DT
+from vine_plan.exec.canopen.cia402 import CW_DISABLE_VOLTAGE, CW_QUICK_STOP, QS_STAYS, state_of_statusword
+from vine_plan.plan import MOTOR_DT
 from vine_plan.robot.spec import AXES
 
 STANDSTILL_SAMPLES = 5
