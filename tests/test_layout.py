@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "vine_plan"
@@ -85,3 +86,31 @@ def test_no_module_is_too_long():
     """Every module stays under about 500 lines."""
     long = {str(p.relative_to(PKG)): n for p in PKG.rglob("*.py") if (n := len(p.read_text().splitlines())) > MAX_LINES}
     assert not long, long
+
+
+SHAPE_MODULES = {"models/objects.py", "models/shapes.py", "view/scene.py"}
+"""Where an object shape is defined, solved and drawn (docs/layout.md, "What a change touches")."""
+SHAPE_EXEMPT = {"plan/v1.py", "problems/family.py"}
+"""Readers of schema 1 plan files (which hold only the old shapes) and the random test family."""
+_SHAPE_BRANCH = re.compile(r"""shape["'\]]*\s*(==|!=|in)\s*[("']*(sphere|cylinder|box)""")
+
+
+def _shape_branches(text: str) -> int:
+    return len(_SHAPE_BRANCH.findall(text))
+
+
+def test_an_object_shape_touches_at_most_three_modules():
+    """Code that branches on an object's shape lives in the three modules docs/layout.md names."""
+    where = {
+        str(p.relative_to(PKG))
+        for p in PKG.rglob("*.py")
+        if _shape_branches(p.read_text(encoding="utf-8")) and str(p.relative_to(PKG)) not in SHAPE_EXEMPT
+    }
+    assert where <= SHAPE_MODULES, sorted(where - SHAPE_MODULES)
+    assert len(SHAPE_MODULES) <= 3
+
+
+def test_the_shape_count_sees_a_branch():
+    assert _shape_branches('if obj.shape == "box":') == 1
+    assert _shape_branches("if geo['shape'] == 'sphere':") == 1
+    assert _shape_branches('if shape.kind == "box":') == 0

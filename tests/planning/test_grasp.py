@@ -309,3 +309,38 @@ def test_pull_out_rises_with_body_pressure_and_enclosure_beats_fingertip():
         assert all(b >= a - 1e-6 for a, b in itertools.pairwise(f)), (name, f)
         assert f[-1] > f[0], (name, f)
     assert all(e > t for e, t in zip(curves["enclosure"], curves["fingertip"], strict=True)), curves
+
+
+def test_a_candidates_parameters_and_contact_set_are_built_once(monkeypatch, tmp_path):
+    """Issue 24: one GraspParams per (roll, finger set), shared by its NLP, re-check, force check and
+    sequence; one contact set per checked candidate, reused by the summary and the figure."""
+    from vine_plan.planning import grasp as grasp_mod
+    from vine_plan.planning import grasp_checks
+    from vine_plan.planning.grasp_params import GraspParams
+    from vine_plan.viz import grasp_figure
+
+    built, sets = [], []
+    init = GraspParams.__init__
+
+    def counted_init(self, *a, **kw):
+        built.append(a[1])
+        init(self, *a, **kw)
+
+    real = grasp_checks.contact_set
+
+    def counted(*a, **kw):
+        sets.append(a[2].finger_set)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(GraspParams, "__init__", counted_init)
+    monkeypatch.setattr(grasp_mod, "contact_set", counted)
+    monkeypatch.setattr(grasp_checks, "contact_set", counted)
+    ball = load_object("problems/grasp/ball.toml")
+    res = plan_grasp(R, ball)
+    n_sets = len(R.tools_of("finger_set")) * len(approach_rolls(R, ball))
+    assert len(built) == n_sets  # once per (roll, finger set), whatever the modes and checks
+    checked = [c for c in res.candidates if c.contacts is not None]
+    assert len(sets) == len(checked) and checked
+    res.summary()
+    grasp_figure(R, res).savefig(tmp_path / "g.png")
+    assert len(sets) == len(checked) and len(built) == n_sets

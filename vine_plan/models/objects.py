@@ -101,6 +101,23 @@ class ObjectSpec:
             return np.asarray(self.axes, float)
         return frame_of_axis(self.axis)
 
+    def dimensions_mm(self) -> dict:
+        """The shape's dimensions by name for people (mm, 1e-4 mm): a box's ``size_mm`` and its
+        ``edges`` (rows: at an approach roll the frame is the turned one, not the file
+        convention's), a sphere's ``diameter_mm``, a cylinder's and its ``length_mm``."""
+        if self.shape == "box":
+            return {"size_mm": [round(d / MM, 4) for d in self.dims_m], "edges": np.round(self.frame(), 9).tolist()}
+        out = {"diameter_mm": round(self.dims_m[0] / MM, 4)}
+        if self.shape == "cylinder":
+            out["length_mm"] = round(self.dims_m[1] / MM, 4)
+        return out
+
+    def circular_section(self, normal) -> bool:
+        """Whether the section in the plane of ``normal`` through the centre is a circle."""
+        if self.shape == "sphere":
+            return True
+        return self.shape == "cylinder" and abs(float(np.dot(self.axis, normal))) > 0.999
+
     def half_width_m(self, direction) -> float:
         """Half the object's extent along a unit direction (support function) [m]."""
         d = np.asarray(direction, float)

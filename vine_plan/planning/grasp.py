@@ -21,7 +21,7 @@ from vine_plan.models.objects import ObjectSpec, check_object_outside_robot
 from vine_plan.plan import Plan
 from vine_plan.planning.forces import ForceCheck
 from vine_plan.planning.grasp_bounds import margin_bound
-from vine_plan.planning.grasp_checks import force_check, grasp_geometry, recheck_grasp
+from vine_plan.planning.grasp_checks import contact_set, force_check, grasp_geometry, recheck_grasp
 from vine_plan.planning.grasp_constraints import MODES
 from vine_plan.planning.grasp_nlp import grasp_nlp
 from vine_plan.planning.grasp_params import GraspParams
@@ -55,6 +55,10 @@ class Candidate:
     """Upper bound on its certified margin before any solve [N] (``grasp_bounds.margin_bound``)."""
     timed: bool = False
     """Whether its task sequence was built (successfully or not)."""
+    params: GraspParams | None = None
+    """Its object parameters and finger set, built once for its NLP and every later check."""
+    contacts: tuple | None = None
+    """Its contact set (:func:`~vine_plan.planning.grasp_checks.contact_set`), computed once."""
 
     @property
     def verdict(self) -> str:
@@ -146,7 +150,7 @@ class GraspResult:
                     "binding": list(c.binding),
                 }
             )
-            out.update(grasp_geometry(self.robot, self.chosen.obj, c, self.force))
+            out.update(grasp_geometry(self.robot, self.chosen.obj, c, self.force, self.chosen.contacts))
             out["duration_s"] = round(self.plan.duration_s, 3)
             out["segments"] = [{"kind": s.kind, "duration_s": s.duration_s} for s in self.plan.segments]
         return out
@@ -198,17 +202,18 @@ def _candidate_dict(c: Candidate) -> dict:
     return d
 
 
-def _check(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, t: dict) -> Candidate:
+def _check(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, prm: GraspParams, t: dict) -> Candidate:
     """The checks of an NLP solution before its plan is timed: re-check and contact forces."""
-    cand = Candidate(sol, obj, reason=sol.reason)
+    cand = Candidate(sol, obj, reason=sol.reason, params=prm)
     if not sol.feasible:
         return cand
-    problems = recheck_grasp(robot, obj, sol)
+    problems = recheck_grasp(robot, obj, sol, prm)
     if problems:
         cand.reason = "re-check failed: " + "; ".join(problems)
         return cand
     ta = time.perf_counter()
-    cand.force = force_check(robot, obj, sol)
+    cand.contacts = contact_set(robot, obj, sol, prm)
+    cand.force = force_check(robot, obj, sol, cand.contacts)
     t["forces"] = t.get("forces", 0.0) + (time.perf_counter() - ta) * 1e3
     if not cand.force.holds_weight:
         cand.reason = f"the contact forces cannot hold the object's weight (SOCP: {cand.force.status})"
@@ -225,7 +230,7 @@ def _time_plan(robot: RobotSpec, cand: Candidate, start: TipState, t: dict) -> N
     cand.timed = True
     tb = time.perf_counter()
     try:
-        cand.plan = build_grasp_sequence(robot, cand.obj, sol, start, robot.tool(sol.finger_set).pressure_channel)
+        cand.plan = build_grasp_sequence(robot, cand.obj, sol, start, cand.params)
         cand.feasible = True
     except InfeasibleError as e:
         cand.reason = str(e)
@@ -301,7 +306,7 @@ def _decide(
         sols = solve_many([tasks[i] for i in idx], [refusals[i] for i in idx])
         t["nlp"] += (time.perf_counter() - ta) * 1e3
         for i, sol in zip(idx, sols, strict=True):
-            out[i] = _check(robot, seens[i], sol, t)
+            out[i] = _check(robot, seens[i], sol, tasks[i][1], t)
             out[i].bound_n = bounds[i]
 
     def leave(idx: list[int], why) -> None:  # why(bound) -> the reason

@@ -28,7 +28,7 @@ from vine_plan.models.objects import ObjectSpec
 from vine_plan.models.shapes import sdf
 from vine_plan.models.torus import cross_section_to_base
 from vine_plan.planning.forces import PULL_OUT, ForceCheck, check_contact_forces, disturbance_wrenches
-from vine_plan.planning.grasp_params import GraspParams, finger_geom
+from vine_plan.planning.grasp_params import GraspParams
 from vine_plan.planning.grasp_solve import GraspSolution
 from vine_plan.robot.spec import RobotSpec
 from vine_plan.units import DEG, MM
@@ -47,20 +47,25 @@ def config_of(sol: GraspSolution) -> Config:
     )
 
 
-def contact_set(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution) -> tuple[GraspParams, list]:
-    """The object's parameters and the contacts of a solution (fingers at their pivots, then the
-    torus ring), capped by the object's largest tolerated contact force."""
-    design, fg = finger_geom(robot, sol.finger_set)
-    prm = GraspParams(robot, sol.finger_set, obj, TipState(sol.tip_m, sol.zeta_m), sol.roll_rad)
+def contact_set(
+    robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, prm: GraspParams | None = None
+) -> tuple[GraspParams, list]:
+    """The object's parameters (the candidate's ``prm``, else built) and the contacts of a solution
+    (fingers at their pivots, then the torus ring), capped by the object's largest tolerated
+    contact force."""
+    if prm is None:
+        prm = GraspParams(robot, sol.finger_set, obj, TipState(sol.tip_m, sol.zeta_m), sol.roll_rad)
+    design, fg = prm.fingers.design, prm.fingers.geom
     cfg = config_of(sol)
     limit = prm.fmax_n
     return prm, finger_contacts(robot, design, fg, prm.shape, cfg, limit) + torus_contacts(robot, prm.shape, cfg, limit)
 
 
-def force_check(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution) -> ForceCheck:
-    """The contact-force SOCP of a solution: its weight, and the margin over every disturbance
-    wrench of :func:`~vine_plan.planning.forces.disturbance_wrenches`."""
-    prm, contacts = contact_set(robot, obj, sol)
+def force_check(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, contacts=None) -> ForceCheck:
+    """The contact-force SOCP of a solution (``contacts``: its :func:`contact_set`, else computed):
+    its weight, and the margin over every disturbance wrench of
+    :func:`~vine_plan.planning.forces.disturbance_wrenches`."""
+    prm, contacts = contacts or contact_set(robot, obj, sol)
     com = np.array([0.0, sol.seating_m, 0.0]) + prm.com_m
     wrenches, labels = disturbance_wrenches(prm.shape, sol.seating_m, com)
     return check_contact_forces(contacts, com, prm.weight_n, obj.friction, robot.contact_patch_m, wrenches, labels)
@@ -80,20 +85,21 @@ def pull_out_force(
     return f.margin_n
 
 
-def recheck_grasp(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution) -> list[str]:
+def recheck_grasp(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, prm: GraspParams | None = None) -> list[str]:
     """Re-check a solution with the model functions outside the optimizer (dense samples, exact
-    distances); the list of violated claims (empty when every constraint it claims holds)."""
+    distances; ``prm``: the candidate's parameters, else built); the list of violated claims
+    (empty when every constraint it claims holds)."""
     out: list[str] = []
-    tool = robot.tool(sol.finger_set)
-    design, fg = finger_geom(robot, sol.finger_set)
     state = TipState(sol.tip_m, sol.zeta_m)
+    if prm is None:
+        prm = GraspParams(robot, sol.finger_set, obj, state, sol.roll_rad)
+    tool, design, fg = prm.fingers.tool, prm.fingers.design, prm.fingers.geom
     out += state_violations(robot, state)
     for ch, p in ((tool.pressure_channel, sol.finger_pressure_pa), ("body", sol.body_pressure_pa)):
         try:
             check_pressure(robot, ch, p)
         except Exception as e:  # noqa: BLE001 - collected as a reason
             out.append(str(e))
-    prm = GraspParams(robot, sol.finger_set, obj, state, sol.roll_rad)
     cfg = config_of(sol)
     for pair, depth in penetrations(fg, prm.shape, cfg).items():
         if depth > TOUCH_M:
@@ -124,12 +130,13 @@ def recheck_grasp(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution) -> list
     return out
 
 
-def grasp_geometry(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, force: ForceCheck) -> dict:
+def grasp_geometry(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, force: ForceCheck, contacts=None) -> dict:
     """What the grasp looks like, base frame, mm: the fingers' axes with their thickness, the
-    object, the torus and the contacts with the forces that hold the weight, so anyone can
-    check non-penetration and equilibrium with their own code."""
-    design, fg = finger_geom(robot, sol.finger_set)
-    prm, contacts = contact_set(robot, obj, sol)
+    object, the torus and the contacts (``contacts``: the candidate's :func:`contact_set`) with
+    the forces that hold the weight, so anyone can check non-penetration and equilibrium with
+    their own code."""
+    prm, contacts = contacts or contact_set(robot, obj, sol)
+    design, fg = prm.fingers.design, prm.fingers.geom
     u, n, v = prm.frame
     g = np.asarray(sol.tip_m, float) - robot.torus_radius_m * n
 
@@ -168,14 +175,7 @@ def grasp_geometry(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, force:
         "center_mm": np.round(np.asarray(obj.position_m) / MM, 4).tolist(),
         "axis": np.round(np.asarray(obj.axis), 6).tolist(),
     }
-    if obj.shape == "box":
-        geo_obj["size_mm"] = [round(d / MM, 4) for d in obj.dims_m]
-        # the edges as rows: at an approach roll the frame is the turned one, not the file convention's
-        geo_obj["edges"] = np.round(obj.frame(), 9).tolist()
-    else:
-        geo_obj["diameter_mm"] = round(obj.dims_m[0] / MM, 4)
-        if obj.shape == "cylinder":
-            geo_obj["length_mm"] = round(obj.dims_m[1] / MM, 4)
+    geo_obj.update(obj.dimensions_mm())
     out_contacts = []
     for c, (f, tau) in zip(contacts, force.forces, strict=True):
         if c.gap_m > TOUCH_M:

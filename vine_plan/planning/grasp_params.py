@@ -10,6 +10,7 @@ direction, w out of the finger plane.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -21,7 +22,7 @@ from vine_plan.models.kinematics import TipState, rotate_planar_xyz
 from vine_plan.models.objects import ObjectSpec
 from vine_plan.models.shapes import ShapeParams, object_shape, sdf, widest_section
 from vine_plan.planning.vector_layout import VectorLayout
-from vine_plan.robot.spec import RobotSpec
+from vine_plan.robot.spec import RobotSpec, Tool
 
 LIFT_M = 0.05
 """Withdrawal after the grasp when the object has no place target [m]."""
@@ -50,16 +51,50 @@ PARAMS = VectorLayout(
 """The NLP's parameters by name and size, in vector order."""
 
 
+@dataclass(frozen=True)
+class FingerSet:
+    """A robot's finger set resolved once: its tool, design and mounted geometry."""
+
+    tool: Tool
+    design: FingerDesign
+    geom: FingerGeom
+
+    @property
+    def name(self) -> str:
+        """The finger set's name."""
+        return self.tool.name
+
+    @property
+    def channel(self) -> str:
+        """Its pressure channel."""
+        return self.tool.pressure_channel
+
+
+_FINGER_SETS: dict[tuple[str, str], FingerSet] = {}
+
+
+def finger_set_of(robot: RobotSpec, finger_set: str) -> FingerSet:
+    """The resolved finger set (once per robot description and name: the hash covers the design file)."""
+    key = (robot.hash, finger_set)
+    fs = _FINGER_SETS.get(key)
+    if fs is None:
+        design = finger_of(robot, finger_set)
+        tool = robot.tool(finger_set)
+        fs = _FINGER_SETS[key] = FingerSet(
+            tool, design, FingerGeom.of(design, tool.anchor_offset_rad, robot.torus_radius_m)
+        )
+    return fs
+
+
 def finger_geom(robot: RobotSpec, finger_set: str) -> tuple[FingerDesign, FingerGeom]:
     """The design and the mounted geometry of a robot's finger set."""
-    design = finger_of(robot, finger_set)
-    return design, FingerGeom.of(design, robot.tool(finger_set).anchor_offset_rad, robot.torus_radius_m)
+    fs = finger_set_of(robot, finger_set)
+    return fs.design, fs.geom
 
 
-def finger_frame(robot: RobotSpec, finger_set: str, obj: ObjectSpec) -> np.ndarray:
+def finger_frame(tool: Tool, obj: ObjectSpec) -> np.ndarray:
     """Rows u (lateral), n (tip direction), v = u × n of the finger frame at the object: the
     object centre lies on the tip direction, so the frame is fixed by the object's position."""
-    tool = robot.tool(finger_set)
     c = np.asarray(obj.position_m, float)
     n = c / np.linalg.norm(c)
     u = np.array(rotate_planar_xyz(*n, math.cos(tool.azimuth_rad), math.sin(tool.azimuth_rad)))
@@ -68,12 +103,15 @@ def finger_frame(robot: RobotSpec, finger_set: str, obj: ObjectSpec) -> np.ndarr
 
 class GraspParams:
     """Per-object parameters of the NLP, computed from the object, the finger set and the
-    approach roll of the base."""
+    approach roll of the base: built once per candidate, and with it its resolved finger set
+    (:attr:`fingers`), the context every later check of the candidate reads."""
 
     def __init__(
         self, robot: RobotSpec, finger_set: str, obj: ObjectSpec, start: TipState, roll_rad: float = 0.0
     ) -> None:
-        frame = finger_frame(robot, finger_set, obj)
+        self.fingers = finger_set_of(robot, finger_set)
+        """The finger set (tool, design, geometry)."""
+        frame = finger_frame(self.fingers.tool, obj)
         self.roll_rad = roll_rad
         self.gravity = np.asarray(robot.gravity_at_roll(roll_rad), float)
         """Gravity's direction in the base frame at this roll, shape (3,)."""
@@ -86,9 +124,7 @@ class GraspParams:
         self.widest = widest_section(self.shape)
         self.radius_m = self.widest.half_width_m
         """Largest half-width of the object across the fingers [m]."""
-        self.circular = bool(
-            obj.shape == "sphere" or (obj.shape == "cylinder" and abs(float(np.dot(obj.axis, frame[2]))) > 0.999)
-        )
+        self.circular = obj.circular_section(frame[2])
         """Whether the section in the finger plane is a circle (the maps' object)."""
         self.weight_n = frame @ (self.gravity * GRAVITY * obj.mass_kg)
         """The weight in the finger frame [N], shape (3,)."""

@@ -22,11 +22,16 @@ RETRACT_EXTRA_M = 0.03
 """How far past the object the tip backs off after release [m]."""
 
 
-def build_grasp_sequence(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, start: TipState, channel: str) -> Plan:
-    """Approach, transport, advance, inflate, carry, release, retract, stow."""
+def build_grasp_sequence(
+    robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, start: TipState, prm: GraspParams | None = None
+) -> Plan:
+    """Approach, transport, advance, inflate, carry, release, retract, stow (``prm``: the
+    candidate's parameters, else built)."""
     c = np.asarray(obj.position_m, float)
     n = c / np.linalg.norm(c)
-    prm = GraspParams(robot, sol.finger_set, obj, start)
+    if prm is None:
+        prm = GraspParams(robot, sol.finger_set, obj, start, sol.roll_rad)
+    channel = prm.fingers.channel
     r = prm.radius_m
     grasp_tip = sol.tip_m
     front = float(np.dot(c, n)) - obj.half_width_m(n) - APPROACH_CLEARANCE_M  # tip front stays short of the object

@@ -201,12 +201,11 @@ def _cross_section(ax, robot, result) -> None:
     true section and the contact forces that hold it."""
     from vine_plan.models.contact import finger_axis
     from vine_plan.models.shapes import sdf
-    from vine_plan.planning.grasp_checks import contact_set, grasp_geometry
-    from vine_plan.planning.grasp_params import finger_geom
+    from vine_plan.planning.grasp_checks import grasp_geometry
 
     ch, obj, force = result.chosen.solution, result.chosen.obj, result.force
-    _, fg = finger_geom(robot, ch.finger_set)
-    prm, _ = contact_set(robot, obj, ch)
+    prm = result.chosen.contacts[0]  # the chosen grasp's contact set, computed once by the planner
+    fg = prm.fingers.geom
     rt = robot.torus_radius_m / MM
     th = np.linspace(0, 2 * math.pi, 120)
     for s in (-1, 1):
@@ -238,7 +237,7 @@ def _cross_section(ax, robot, result) -> None:
     ax.contourf(gx, gy, d, levels=[-1.0, 0.0], colors=["tab:red"], alpha=0.35)
     ax.contour(gx, gy, d, levels=[0.0], colors=["tab:red"], linewidths=1.2)
     ax.plot([], [], color="tab:red", lw=6, alpha=0.35, label=f"{obj.name} (section)")
-    geo = grasp_geometry(robot, obj, ch, force)
+    geo = grasp_geometry(robot, obj, ch, force, result.chosen.contacts)
     u, n, _ = prm.frame
     g = np.asarray(ch.tip_m) - robot.torus_radius_m * n
     scale = 20.0 / max(max(np.linalg.norm(c["force_n"]) for c in geo["contacts"]), 1e-9)
