@@ -1,1 +1,2 @@
-"""Execution: backends (digital twin, CANopen EPOS2, dry run), the executor, telemetry and state."""
+"""Execution: backends (the digital twin, a dry run, CiA 402 drives over CANopen in canopen/ and
+simulated drives in sim/), the executor, telemetry and state."""

@@ -31,7 +31,7 @@ run ended in (``succeeded`` at the end)."""
 PLAN_ID = re.compile(r"[0-9a-f]{16}")
 """A plan id: 16 lower-case hex digits (or empty: a state not tied to a plan)."""
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
-"""The range of an EPOS2 position (0x6064 and 0x2062 are INTEGER32) [counts]."""
+"""The range of a CiA 402 position (0x6064 and the setpoint objects are INTEGER32) [counts]."""
 MAX_SEGMENTS = 1_000_000
 """Upper bound on ``completed_segments`` (any real plan has far fewer)."""
 
