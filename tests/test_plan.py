@@ -142,3 +142,89 @@ def test_a_schema_1_plan_file_is_read_with_typed_steps_and_its_scene():
     d["segments"][0]["kind"] = "step 1 (grow to)"
     with pytest.raises(InvalidInputError, match=r"segments\[0\]\.kind = 'step 1 \(grow to\)'"):
         plan_from_dict(d, "bracing.json")
+
+
+@pytest.fixture(scope="module")
+def stacking_doc():
+    """A real task plan's file form (grasp, place, release, stow of the stacking problem)."""
+    from vine_plan.planning.task_file import load_and_plan_task
+
+    return json.dumps(
+        load_and_plan_task(Path(__file__).parent.parent / "problems/tasks/stacking.toml")[1].plan.to_dict()
+    )
+
+
+def _mut(path, value):
+    def f(d):
+        *head, last = path
+        for k in head:
+            d = d[k]
+        d[last] = value(d[last]) if callable(value) else value
+
+    return f
+
+
+@pytest.mark.parametrize(
+    ("mutate", "message"),
+    [
+        (
+            _mut(("scene", "objects", 0, "solid", "dims_mm"), [64.0]),
+            r"objects\[0\].solid.dims_mm = \[64.0\]: must be a list of 2 numbers",
+        ),
+        (_mut(("scene", "objects", 0, "solid", "shape"), "torus"), r"shape = 'torus': must be one of"),
+        (_mut(("scene", "objects", 0, "solid", "frame"), lambda f: [f[0], f[0], f[0]]), "orthonormal"),
+        (
+            _mut(("scene", "objects", 0, "solid", "frame"), lambda f: [f[1], f[2], f[0]]),
+            r"frame\[0\].*must be the axis",
+        ),
+        (_mut(("scene", "objects", 0, "step"), 2), r"objects\[0\].step = 2: must be a grasp step"),
+        (_mut(("scene", "places", 0, "step"), 9), r"places\[0\].step = 9: must be a place step"),
+        (_mut(("segments", 5, "step"), {"index": 1, "kind": "grasp"}), r"segments\[5\].step.*steps in order"),
+        (_mut(("segments", 0, "step", "kind"), "Teleport!"), r"kind = 'Teleport!': must be a task step's kind"),
+        (_mut(("segments", 0, "kind"), "teleport"), r"segments\[0\].kind = 'teleport': must be one of"),
+    ],
+    ids=[
+        "cylinder-1-dim",
+        "unknown-shape",
+        "frame-not-orthonormal",
+        "frame-not-axis",
+        "object-step-not-grasp",
+        "place-step-missing",
+        "steps-backward",
+        "step-kind-format",
+        "segment-kind",
+    ],
+)
+def test_a_malformed_scene_or_step_is_refused_naming_the_field(stacking_doc, mutate, message):
+    """The scene and the steps are read as strictly as the rest: one InvalidInputError naming the field."""
+    from vine_plan.plan import plan_from_dict
+
+    d = json.loads(stacking_doc)
+    assert plan_from_dict(json.loads(stacking_doc), "ok.json").scene.places  # the unmutated plan reads
+    mutate(d)
+    with pytest.raises(InvalidInputError, match=message):
+        plan_from_dict(d, "bad.json")
+
+
+def test_a_delivery_order_must_name_its_targets():
+    import gzip
+
+    from vine_plan.plan import plan_from_dict
+
+    golden = Path(__file__).parent / "data" / "golden_plans" / "delivery__paper_two_payloads.json.gz"
+    d = plan_from_dict(json.loads(gzip.decompress(golden.read_bytes())), "deliver").to_dict()
+    d["scene"]["order"] = ["left", "nowhere"]
+    with pytest.raises(InvalidInputError, match=r"order = \['left', 'nowhere'\]: must name distinct targets"):
+        plan_from_dict(d, "bad.json")
+
+
+def test_a_schema_1_file_with_schema_2_keys_is_refused():
+    import gzip
+
+    from vine_plan.plan import plan_from_dict
+
+    golden = Path(__file__).parent / "data" / "golden_plans" / "tasks__bracing.json.gz"
+    d = json.loads(gzip.decompress(golden.read_bytes()))
+    d["scene"] = {}
+    with pytest.raises(InvalidInputError, match=r"scene = '\.\.\.': is not a key of vine_plan\.plan/1"):
+        plan_from_dict(d, "old.json")

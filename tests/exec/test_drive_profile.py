@@ -141,3 +141,18 @@ def test_a_run_on_the_generic_profile_through_the_session(generic_robot, short_p
     assert s["succeeded"] and s["drive_mode"] == "position"
     with pytest.raises(InvalidInputError, match="--buffer-depth-ms applies to"):
         run_plan(generic_robot, short_plan, RunOptions(buffer_depth_ms=500.0, **opts))
+
+
+def test_a_robot_file_naming_an_unknown_profile_is_refused(tmp_path, capsys):
+    """`robot check` and `run` refuse a `canopen.drive` no profile is registered for, naming the file."""
+    from importlib import resources
+
+    from vine_plan.cli import main
+
+    text = (resources.files("vine_plan") / "robots" / "prototype.toml").read_text()
+    bad = tmp_path / "robot.toml"
+    bad.write_text(text.replace("[canopen]\n", '[canopen]\ndrive = "nope"\n', 1))
+    assert main(["robot", "check", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "canopen.drive = 'nope': no such drive profile; known: cia402-csp, epos2" in err and str(bad) in err
+    assert "\n" not in err

@@ -82,9 +82,14 @@ def robot_show(args) -> Result:
 
 def robot_check(args) -> Result:
     """Validate a robot file."""
+    from vine_plan.exec.canopen.profile import drive_profile
     from vine_plan.robot import load_robot
 
     robot = load_robot(args.file)
+    try:
+        drive_profile(robot.canopen.drive)  # the drives' profile must be known (it is chosen at run time)
+    except InvalidInputError as e:
+        raise InvalidInputError(f"{args.file}: {e}") from None
     return {"file": args.file, "valid": True, "name": robot.name, "hash": robot.hash}, 0
 
 

@@ -26,6 +26,8 @@ from vine_plan.units import GRAM, MM
 
 OBJECT_SCHEMA = "vine_plan.object/1"
 SHAPES = ("cylinder", "sphere", "box")
+SHAPE_DIMS = {"cylinder": 2, "sphere": 1, "box": 3}
+"""How many dimensions each shape has (:attr:`ObjectSpec.dims_m`)."""
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,7 @@ first), and the check that a plan was made for this robot."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -24,12 +25,13 @@ from vine_plan.plan.model import (
     StepRef,
     state_dict,
 )
-from vine_plan.plan.scene import Scene, scene_from_table
+from vine_plan.plan.scene import Scene, check_scene, scene_from_table
 from vine_plan.robot.spec import AXES, RobotSpec
 from vine_plan.schema import Table, check_number, load_json
 from vine_plan.units import KPA, MM
 
 PLAN_KINDS = ("grasp", "task", "delivery")
+STEP_KIND = re.compile(r"^[a-z][a-z0-9_]*$")
 SYNCHRONIZATIONS = ("phase", "path", "none")
 INT32 = 2**31 - 1
 MAX_SAMPLES = 10_000_000
@@ -107,7 +109,10 @@ def _segment(t: Table) -> Segment:
     step = None
     if t.has("step"):
         st = t.sub("step")
-        step = StepRef(st.integer("index", lo=1, hi=MAX_SEGMENTS), st.string("kind", max_len=100))
+        kind_s = st.string("kind", max_len=100)
+        if not STEP_KIND.match(kind_s):
+            raise st.error("kind", kind_s, "must be a task step's kind (lower-case letters and _)")
+        step = StepRef(st.integer("index", lo=1, hi=MAX_SEGMENTS), kind_s)
         st.finish()
     seg = Segment(
         kind=kind,
@@ -130,7 +135,7 @@ def plan_from_dict(d: dict, where: str = "<plan>") -> Plan:
     in range, the segment table contiguous, the samples at the stated rates and consistent
     with the start state and the duration. A schema 1 file is upgraded first."""
     if isinstance(d, dict) and d.get("schema") == v1.SCHEMA:
-        d = v1.upgrade(d)
+        d = v1.upgrade(d, where)
     r = Table(d, where)
     r.string("schema", choices=(PLAN_SCHEMA, v1.SCHEMA))
     kind = r.string("kind", choices=PLAN_KINDS)
@@ -217,8 +222,13 @@ def plan_from_dict(d: dict, where: str = "<plan>") -> Plan:
             f"the segments must end at duration_s ({duration:g} s)",
         )
     _check_chain(where, start, segs, counts, t)
+    steps = _check_steps(where, segs)
     tip = _matrix(r, "tip_path_mm", 4, "s, mm", -BIG_MM, BIG_MM) if r.has("tip_path_mm") else np.zeros((0, 4))
-    scene = scene_from_table(r.sub("scene")) if r.has("scene") else Scene()
+    scene = Scene()
+    if r.has("scene"):
+        st = r.sub("scene")
+        scene = scene_from_table(st)
+        check_scene(st, scene, steps)
     summary = r.sub("summary", required=False).data  # for people: reported, never read back
     r.finish()
     return Plan(
@@ -239,6 +249,25 @@ def plan_from_dict(d: dict, where: str = "<plan>") -> Plan:
         scene=scene,
         summary=dict(summary),
     )
+
+
+def _check_steps(where: str, segs: list[Segment]) -> dict[int, str]:
+    """Task steps come in order (a segment's step is not before the previous one's), each with one
+    kind; returns index → kind."""
+    steps: dict[int, str] = {}
+    last = 0
+    for i, s in enumerate(segs):
+        if s.step is None:
+            continue
+        if s.step.index < last or steps.get(s.step.index, s.step.kind) != s.step.kind:
+            raise field_error(
+                where,
+                f"segments[{i}].step",
+                {"index": s.step.index, "kind": s.step.kind},
+                f"must follow step {last} ({steps.get(last, '?')}): steps in order, one kind each",
+            )
+        steps[s.step.index], last = s.step.kind, s.step.index
+    return steps
 
 
 def _same_state(a: PlanState, b: PlanState) -> bool:

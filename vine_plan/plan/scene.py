@@ -170,17 +170,20 @@ def _point(t: Table, key: str) -> tuple[float, float, float]:
 
 
 def _unit(t: Table, key: str) -> np.ndarray:
-    v = np.asarray(t.vector(key, 3, "", lo=-1.0, hi=1.0), float)
+    v = np.asarray(t.vector(key, 3, "unit vector", lo=-1.0, hi=1.0), float)
     if abs(np.linalg.norm(v) - 1.0) > 1e-6:
         raise t.error(key, v.tolist(), "must be a unit vector")
     return v
 
 
 def _solid(t: Table) -> Solid:
-    shape = t.string("shape", max_len=100)
+    from vine_plan.models.objects import SHAPE_DIMS, SHAPES
+
+    shape = t.string("shape", choices=SHAPES)
     center = _point(t, "center_mm")
     axis = tuple(float(v) for v in _unit(t, "axis"))
-    dims = tuple(v * MM for v in t.numbers("dims_mm", "mm", min_len=1, max_len=16, lo=0.0, hi=BIG_MM))
+    n = SHAPE_DIMS[shape]
+    dims = tuple(v * MM for v in t.numbers("dims_mm", "mm", min_len=n, max_len=n, lo=0.0, lo_open=True, hi=BIG_MM))
     rows = t.raw("frame")
     if not isinstance(rows, list) or len(rows) != 3:
         raise t.error("frame", rows, "must be 3 rows of 3 numbers (the object's axes)")
@@ -191,12 +194,36 @@ def _solid(t: Table) -> Solid:
         if not ok or abs(float(np.linalg.norm(row)) - 1.0) > 1e-6:
             raise t.error(f"frame[{i}]", row, "must be a unit vector of 3 numbers")
         frame.append(tuple(float(x) for x in row))
+    f = np.asarray(frame)
+    if not np.allclose(f @ f.T, np.eye(3), atol=1e-6) or np.linalg.det(f) < 0:
+        raise t.error("frame", f.tolist(), "must be a right-handed orthonormal frame (rows: the object's axes)")
+    if not np.allclose(f[0], axis, atol=1e-6):
+        raise t.error("frame[0]", f[0].tolist(), f"must be the axis {list(axis)}")
     t.finish()
     return Solid(shape, center, axis, dims, tuple(frame))
 
 
 def _step(t: Table, key: str = "step") -> int:
     return t.integer(key, lo=1, hi=1_000_000)
+
+
+def check_scene(t: Table, scene: Scene, steps: dict[int, str]) -> None:
+    """A scene's references hold: each object is grasped by a grasp step of the plan, each
+    support by a brace step, each place by a place step (``steps``: index → kind of the plan's
+    task steps); the delivery order names its targets, each once."""
+    for key, items, kind in (
+        ("objects", scene.objects, "grasp"),
+        ("supports", scene.supports, "brace"),
+        ("places", scene.places, "place"),
+    ):
+        for i, it in enumerate(items):
+            if it.step is not None and steps.get(it.step) != kind:
+                raise t.error(f"{key}[{i}].step", it.step, f"must be a {kind} step of the plan's segments")
+    names = [x.name for x in scene.targets]
+    if len(set(names)) != len(names):
+        raise t.error("targets", names, "must have distinct names")
+    if len(set(scene.order)) != len(scene.order) or not set(scene.order) <= set(names):
+        raise t.error("order", list(scene.order), f"must name distinct targets of the scene: {names}")
 
 
 def scene_from_table(t: Table) -> Scene:

@@ -23,8 +23,18 @@ _BY_STEP = {"place": "carry", "stow": "stow", "deliver": "deliver"}
 _BY_NOTE = ("inflate", "deflate", "release")
 
 
-def upgrade(d: dict) -> dict:
-    """The current form of a schema 1 plan's JSON (the input is not changed)."""
+def upgrade(d: dict, where: str = "<plan>") -> dict:
+    """The current form of a schema 1 plan's JSON (the input is not changed); keys schema 1 did not
+    have are refused."""
+    from vine_plan.errors import field_error
+
+    if "scene" in d:
+        raise field_error(where, "scene", "...", f"is not a key of {SCHEMA} (the scene came with schema 2)")
+    for i, s in enumerate(d.get("segments") or ()):
+        if isinstance(s, dict) and "step" in s:
+            raise field_error(
+                where, f"segments[{i}].step", s["step"], f"is not a key of {SCHEMA} (its kind names the step)"
+            )
     out = dict(d)
     out["schema"] = "vine_plan.plan/2"
     segs = d.get("segments")

@@ -379,7 +379,11 @@ def object_shape(name: str, solid, opacity: float | None = None, color=COLORS["o
             "height": solid.dims_m[1],
         }
         return Shape(name, "cylinder", color, d, opacity)
-    return Shape(name, "box", color, {"center": c, "rotation": rot, "size": np.asarray(solid.dims_m, float)}, opacity)
+    if solid.shape == "box":
+        return Shape(
+            name, "box", color, {"center": c, "rotation": rot, "size": np.asarray(solid.dims_m, float)}, opacity
+        )
+    raise ValueError(f"no drawing for object shape {solid.shape!r}")  # a new shape is drawn here (docs/layout.md)
 
 
 def closed_interval(spans: list[Span], step: int | None = None) -> tuple[float, float] | None:

@@ -121,7 +121,10 @@ class CanopenBackend(Backend):
         if not 0.15 <= buffer_depth_s <= 2.0:
             raise InvalidInputError(f"IPM buffer depth {buffer_depth_s!r} s: must be from 0.15 to 2 s")
         self.robot = robot
-        self.profile = drive_profile(robot.canopen.drive)
+        try:
+            self.profile = drive_profile(robot.canopen.drive)
+        except InvalidInputError as e:
+            raise InvalidInputError(f"{robot.source_file or robot.name}: {e}") from None
         """The drives' profile (vendor objects, modes, units, homing)."""
         self.interface, self.channel, self.bitrate = interface, channel, bitrate
         self.drive_mode, self.mode = self.profile.mode(drive_mode)
