@@ -81,6 +81,17 @@ def _ray_chunk(fn, files: list[str], robot_file: str | None) -> list[dict]:
 _RAY_WARM: set = set()
 
 
+def _kill_pool(pool) -> None:
+    """Stop a process pool now: its workers are killed (a solve in IPOPT does not look at signals),
+    queued work is dropped, and the pool is joined (the workers are gone: at once)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for p in procs:
+        p.kill()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        p.join(timeout=1.0)
+
+
 def chunks(n: int, workers: int) -> list[range]:
     """Problems in chunks: about 32 per worker, so that the per-task overhead (a few ms on Ray)
     is paid rarely while the last chunks still balance the workers (a grasp takes 0.1–5 s);
@@ -120,7 +131,8 @@ def run_batch(
     if engine == "local":
         from concurrent.futures import ProcessPoolExecutor, as_completed, wait
 
-        with ProcessPoolExecutor(max_workers=workers, initializer=warm, initargs=(robot_file, True)) as pool:
+        pool = ProcessPoolExecutor(max_workers=workers, initializer=warm, initargs=(robot_file, True))
+        try:
             wait([pool.submit(int, 0) for _ in range(workers)])  # start (and warm) every worker
             t1 = time.perf_counter()
             futs = {pool.submit(_solve_chunk, fn, [files[i] for i in part], robot_file): part for part in parts}
@@ -129,6 +141,14 @@ def run_batch(
                     rows[i] = row
                 if progress:
                     progress(len(futs[fut]))
+        except KeyboardInterrupt as e:  # SIGINT or SIGTERM: the workers go at once, and what was solved is said
+            _kill_pool(pool)
+            done = sum(r is not None for r in rows)
+            raise KeyboardInterrupt(f"{e or 'SIGINT'}; {done} of {len(files)} problems solved") from None
+        except BaseException:
+            _kill_pool(pool)
+            raise
+        pool.shutdown()
     else:
         try:
             import ray

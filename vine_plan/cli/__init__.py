@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 from vine_plan.cli.parser import UsageError, build_parser
@@ -47,6 +49,33 @@ def _fail(args, what: str, message: str, code: int, reasons: tuple[str, ...] = (
     return code
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+"""What stops a command: Ctrl-C, and SIGTERM (a service manager, ``kill``, a script's ``kill %1``)."""
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def _stop_on_signals() -> dict:
+    """SIGINT and SIGTERM raise KeyboardInterrupt in the main thread, installed explicitly: a job
+    started in the background of a script inherits SIGINT ignored, and SIGTERM would kill it
+    without a word. ``run`` puts its own handlers over these while it streams (an operator stop).
+    Returns the handlers to restore."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    old = {}
+    for sig in STOP_SIGNALS:
+        old[sig] = signal.getsignal(sig)
+        signal.signal(sig, _interrupt)
+    return old
+
+
+def _restore(old: dict) -> None:
+    for sig, handler in old.items():
+        signal.signal(sig, handler)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code."""
     from vine_plan.cli import commands, render
@@ -60,6 +89,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as e:  # --help
         return int(e.code or 0)
     module, _, name = args.func.rpartition(".")
+    old = _stop_on_signals()
     try:
         if module:
             import importlib
@@ -74,8 +104,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(args, "error", str(e), e.exit_code)
     except BrokenPipeError:
         return 0
-    except KeyboardInterrupt:  # Ctrl-C before a command could stop by itself: no traceback
-        return _fail(args, "error", "interrupted (Ctrl-C)", 130)
+    except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM before the command could stop by itself: no traceback
+        why = str(e) or "SIGINT"
+        return _fail(args, "error", f"interrupted ({why})", 130)
+    finally:
+        _restore(old)
     try:
         if args.json:
             _emit_json({**result, "exit_code": code})

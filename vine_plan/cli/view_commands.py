@@ -76,14 +76,15 @@ def view(args) -> Result:
 
 
 def _serve(url: str, duration_s: float | None, stop, out: dict) -> Result:
-    """Print where the viewer is, then serve until Ctrl-C (or ``duration_s``)."""
+    """Print where the viewer is, then serve until Ctrl-C or SIGTERM (or ``duration_s``)."""
     print(f"viewer at {url} (Ctrl-C to stop)", file=sys.stderr, flush=True)
     t0 = time.monotonic()
+    stopped_by = "duration"
     try:
         while duration_s is None or time.monotonic() - t0 < duration_s:
             time.sleep(0.2)
-    except KeyboardInterrupt:
-        pass
+    except KeyboardInterrupt as e:  # SIGINT or SIGTERM (the CLI installs both explicitly)
+        stopped_by = str(e) or "SIGINT"
     finally:
         stop()
-    return {**out, "url": url, "served_s": round(time.monotonic() - t0, 1)}, 0
+    return {**out, "url": url, "served_s": round(time.monotonic() - t0, 1), "stopped_by": stopped_by}, 0

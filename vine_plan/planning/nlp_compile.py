@@ -21,7 +21,6 @@ import os
 import shutil
 import subprocess
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -101,9 +100,37 @@ def check(solver, so: Path, seed: int = 0) -> str:
     return ""
 
 
-def _compile_one(cc: str, c_file: Path, so: Path) -> str:
-    r = subprocess.run([cc, *FLAGS, str(c_file), "-o", str(so), "-lm"], capture_output=True, text=True)
-    return "" if r.returncode == 0 else f"{Path(cc).name} failed: {r.stderr.strip().splitlines()[:1]}"
+def _compile_each(cc: str, work: list[tuple[Path, Path]]) -> list[str]:
+    """The compiler on every (C file, library), as many at once as there are CPUs; per item, why
+    it failed ("" when it did not). An interrupt (Ctrl-C, SIGTERM) kills the compilers at once."""
+    import time
+
+    limit = max(1, min(len(work), os.cpu_count() or 1))
+    errors, running, todo = [""] * len(work), {}, list(range(len(work)))
+    try:
+        while todo or running:
+            while todo and len(running) < limit:
+                i = todo.pop(0)
+                c_file, so = work[i]
+                log = open(so.with_suffix(".log"), "w+")
+                cmd = [cc, *FLAGS, str(c_file), "-o", str(so), "-lm"]
+                running[i] = (subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log), log)
+            for i, (proc, log) in list(running.items()):
+                if proc.poll() is None:
+                    continue
+                log.seek(0)
+                lines = log.read().strip().splitlines()
+                log.close()
+                errors[i] = "" if proc.returncode == 0 else f"{Path(cc).name} failed: {lines[:1]}"
+                del running[i]
+            time.sleep(0.02)
+    except BaseException:
+        for proc, log in running.values():
+            proc.kill()
+            proc.wait()
+            log.close()
+        raise
+    return errors
 
 
 def compile_all(items: list[tuple[object, str, str]]) -> list[tuple[bool, str]]:
@@ -128,8 +155,7 @@ def compile_all(items: list[tuple[object, str, str]]) -> list[tuple[bool, str]]:
                 work.append((c_file, Path(tmp) / f"nlp{i}.so"))
         finally:
             os.chdir(cwd)
-        with ThreadPoolExecutor(max(1, min(len(work), os.cpu_count() or 1))) as pool:
-            errors = list(pool.map(lambda w: _compile_one(cc, *w), work))
+        errors = _compile_each(cc, work)
         for (solver, key, scope), (_c, so), err in zip(items, work, errors, strict=True):
             why = err or check(solver, so)
             if why:
