@@ -42,11 +42,11 @@ from vine_plan.exec.closed_loop import correction
 from vine_plan.exec.config import ExecConfig
 from vine_plan.exec.result import Drill, InjectedException, RunResult, RunStatus
 from vine_plan.exec.resume import interrupted_segment, plan_id, retime_rest, state_mismatch
-from vine_plan.exec.state import save_state, state_record
+from vine_plan.exec.state import STATE_PERIOD_S, save_state, state_at
 from vine_plan.exec.telemetry import Telemetry
 from vine_plan.exec.watch import Watch
 from vine_plan.exec.writer import Writer, realtime, realtime_end
-from vine_plan.models.kinematics import TipState, counts_to_travel, forward_kinematics
+from vine_plan.models.kinematics import TipState
 from vine_plan.plan import Plan
 from vine_plan.plan.check import check_streamable
 from vine_plan.planning.timing import MOTOR_DT
@@ -245,7 +245,10 @@ class Executor:
         t0 = self.clock.now()
         last, stall_s = t0, 0.0
         limit = plan.duration_s * 1.1 + 0.5
-        watch = Watch(robot, be, cfg, plan, counts[0], 0.0, be.read().pressures_pa)
+        fb0 = be.read()
+        watch = Watch(robot, be, cfg, plan, counts[0], 0.0, fb0.pressures_pa)
+        self._save(plan, pr.seg, fb0.counts, "running", 0.0)  # from the first tick: a crash leaves a state
+        next_save = STATE_PERIOD_S
         tol = {"following_mm": np.round(watch.following.tol_m / MM, 4).tolist(), "goal_mm": cfg.goal_tolerance_mm}
         self.log.write({"type": "event", "event": "tolerances", "t_s": 0.0, **tol})  # for `log plot`
         extra = pr.extra  # inserted correction setpoints
@@ -323,6 +326,9 @@ class Executor:
             self.log.write(rec)
             if status is not None:
                 return self._abort(pr, status, why, axis)
+            if elapsed >= next_save:  # and at a bounded interval, by the writer thread
+                self._save(plan, pr.seg, fb.counts, "running", elapsed)
+                next_save = elapsed + STATE_PERIOD_S
             pr.tick += 1
             if stall_s:  # after this period's setpoints went out, as a host that stalls mid-stream
                 self.clock.sleep_until(self.clock.now() + stall_s)
@@ -497,15 +503,8 @@ class Executor:
             self._save_now(*args)
 
     def _save_now(self, plan: Plan, completed: int, counts, status: str, t: float, done: int) -> None:
-        """Tip and ζ by forward kinematics of the counts; ``done`` segments of the original plan."""
-        if completed > 0:
-            s = plan.segments[min(completed, len(plan.segments)) - 1]
-            guess = s.end.state
-        else:
-            guess = plan.start.state
-        travel = counts_to_travel(self.robot, np.asarray(counts))
-        est = forward_kinematics(self.robot, TipState.home(self.robot), travel, guess=guess).state
-        save_state(self.state_path, state_record(self.robot, counts, est, done, status, t, self.plan_id))
+        """See :func:`vine_plan.exec.state.state_at`; ``done`` segments of the original plan."""
+        save_state(self.state_path, state_at(self.robot, plan, completed, counts, done, status, t, self.plan_id))
 
     def _correction(self, plan: Plan, seg: int, fb, t: float):
         """Closed-loop correction at a segment end, at run time ``t`` [s] (see

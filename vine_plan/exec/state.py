@@ -1,7 +1,8 @@
 """The persisted robot state: encoder positions, membrane drift, tools, inventory.
 
-Saved atomically after each segment, at every stop (once the drives confirmed standstill)
-and at the end, loaded at start; the executor refuses to run when the drives report
+Saved atomically when a stream starts, every :data:`STATE_PERIOD_S` while it runs, after
+each segment, at every stop (once the drives confirmed standstill) and at the end, loaded at
+start; the executor refuses to run when the drives report
 positions other than the state file's. Progress is kept against the original plan: its
 ``plan_id`` (:func:`vine_plan.exec.resume.plan_id`) and ``completed_segments`` of that plan,
 however many resumes it took; ``tip_mm``/``zeta_mm`` are those at the recorded counts.
@@ -32,6 +33,9 @@ PLAN_ID = re.compile(r"[0-9a-f]{16}")
 """A plan id: 16 lower-case hex digits (or empty: a state not tied to a plan)."""
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 """The range of a CiA 402 position (0x6064 and the setpoint objects are INTEGER32) [counts]."""
+STATE_PERIOD_S = 0.25
+"""While streaming, the state is also written this often [s] (besides the stream's start, each
+segment end and the stop), so that a crash leaves the drives' counts of at most this long ago."""
 MAX_SEGMENTS = 1_000_000
 """Upper bound on ``completed_segments`` (any real plan has far fewer)."""
 
@@ -60,6 +64,20 @@ def state_record(
         "status": status,
         "t_s": round(t_s, 6),
     }
+
+
+def state_at(
+    robot: RobotSpec, plan, completed: int, counts, done: int, status: str, t_s: float, plan_id: str = ""
+) -> dict:
+    """The state record at measured ``counts``, ``completed`` segments into ``plan`` (``done`` of the
+    original plan): tip and ζ by forward kinematics of the counts, from the last completed
+    segment's end (or the plan's start)."""
+    from vine_plan.models.kinematics import forward_kinematics
+
+    guess = plan.segments[min(completed, len(plan.segments)) - 1].end.state if completed > 0 else plan.start.state
+    travel = counts_to_travel(robot, np.asarray(counts))
+    est = forward_kinematics(robot, TipState.home(robot), travel, guess=guess).state
+    return state_record(robot, counts, est, done, status, t_s, plan_id)
 
 
 def save_state(path: str | Path, record: dict) -> None:
