@@ -158,6 +158,17 @@ class Backend:
     def close(self) -> None:
         """Release the bus and threads."""
 
+    def twin_truth(self) -> dict | None:
+        """A simulated robot's truth (:meth:`TwinPhysics.snapshot`), None for a real one."""
+        twin = getattr(self, "twin", None)
+        return twin.snapshot() if twin is not None else None
+
+    def restore_twin(self, snap: dict) -> None:
+        """Continue a simulated robot's physical run from its saved truth (nothing on a real one)."""
+        twin = getattr(self, "twin", None)
+        if twin is not None:
+            twin.restore(snap)
+
 
 class SimBackend(Backend):
     """The digital twin as a backend."""

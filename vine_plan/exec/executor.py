@@ -497,14 +497,16 @@ class Executor:
         if not self.state_path:
             return
         args = (plan, completed, np.array(counts, dtype=np.int64), status, t, self.segment_offset + completed)
+        args += (self.backend.twin_truth(),)  # a simulated robot's truth at the same instant
         if self.writer is not None:
             self.writer.submit(self._save_now, *args)
         else:
             self._save_now(*args)
 
-    def _save_now(self, plan: Plan, completed: int, counts, status: str, t: float, done: int) -> None:
+    def _save_now(self, plan: Plan, completed: int, counts, status: str, t: float, done: int, twin) -> None:
         """See :func:`vine_plan.exec.state.state_at`; ``done`` segments of the original plan."""
-        save_state(self.state_path, state_at(self.robot, plan, completed, counts, done, status, t, self.plan_id))
+        rec = state_at(self.robot, plan, completed, counts, done, status, t, self.plan_id, twin)
+        save_state(self.state_path, rec)
 
     def _correction(self, plan: Plan, seg: int, fb, t: float):
         """Closed-loop correction at a segment end, at run time ``t`` [s] (see

@@ -54,6 +54,8 @@ class ResumePoint:
     """The original plan's id."""
     segment_offset: int
     """The original plan's index of the rest's first segment."""
+    twin: dict | None = None
+    """A simulated robot's truth when the state was saved (its twin section), or None."""
 
 
 def state_mismatch(robot: RobotSpec, state_path: str | Path | None, measured, tolerance_mm: float) -> str:
@@ -97,7 +99,7 @@ def resume_from_state(robot: RobotSpec, plan: Plan, state_path: str | Path | Non
     first = round(plan.segments[done].t_start_s / MOTOR_DT)
     start = TipState(np.array(st["tip_mm"]) * MM, st["zeta_mm"] * MM)
     rest = retime_rest(robot, plan, first, counts)
-    return ResumePoint(rest, counts, start, pid, interrupted_segment(plan, first))
+    return ResumePoint(rest, counts, start, pid, interrupted_segment(plan, first), st.get("twin"))
 
 
 def retime_rest(robot: RobotSpec, plan: Plan, tick: int, measured_counts) -> Plan:

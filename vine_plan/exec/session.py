@@ -182,6 +182,7 @@ def run_plan(
     start = plan.start.state
     counts0 = plan.motor_counts[0]
     origin: dict = {}
+    point = None
     if options.resume:  # the rest from where the state says; the twin starts there, not at the plan's start
         point = resume_from_state(robot, plan, options.state)
         plan, counts0, start = point.plan, point.counts, point.start
@@ -195,6 +196,8 @@ def run_plan(
     pressures = dict(plan.start_pressure_pa)
     home = home_counts(robot, options, plan, counts0)
     backend, clock = build_backend(robot, options, start, counts0, pressures, home)
+    if point is not None and point.twin is not None:
+        backend.restore_twin(point.twin)  # the same physical run goes on (a real robot has no twin)
     ex = None
     try:
         rt = options.realtime if options.realtime is not None else options.backend == "canopen"

@@ -41,9 +41,18 @@ MAX_SEGMENTS = 1_000_000
 
 
 def state_record(
-    robot: RobotSpec, counts, estimate: TipState, segment: int, status: str, t_s: float, plan_id: str = ""
+    robot: RobotSpec,
+    counts,
+    estimate: TipState,
+    segment: int,
+    status: str,
+    t_s: float,
+    plan_id: str = "",
+    twin: dict | None = None,
 ) -> dict:
-    """The state file's content (``segment``: segments of the plan ``plan_id`` completed)."""
+    """The state file's content (``segment``: segments of the plan ``plan_id`` completed; ``twin``:
+    a simulated robot's truth, :meth:`~vine_plan.exec.twin.TwinPhysics.snapshot`, kept in a
+    twin-only section that a real robot's state never has)."""
     c = np.asarray(counts, dtype=np.int64)
     home_counts = np.zeros(5, dtype=np.int64)
     inv = inventory(robot, counts_to_travel(robot, c - home_counts))
@@ -63,11 +72,65 @@ def state_record(
         "completed_segments": int(segment),
         "status": status,
         "t_s": round(t_s, 6),
+        **({} if twin is None else {"twin": _twin_dict(twin)}),
     }
 
 
+def _twin_dict(snap: dict) -> dict:
+    """A twin snapshot's file form (mm; full precision: the run continues from it)."""
+    return {
+        "start_tip_mm": [v / MM for v in snap["start_tip_m"]],
+        "start_zeta_mm": snap["start_zeta_m"] / MM,
+        "motor_mm": [v / MM for v in snap["motor_m"]],
+        "true_travel_mm": [v / MM for v in snap["true_travel_m"]],
+        "moved_mm": [v / MM for v in snap["moved_m"]],
+        "bias": list(snap["bias"]),
+        "slip_seed": snap["slip_seed"],
+        "slip_sigma": snap["slip_sigma"],
+        "rng": snap["rng"],
+    }
+
+
+def _read_twin(t: Table) -> dict:
+    """A state's twin section, read strictly, as the snapshot it was written from (SI)."""
+    mm = [lambda k, n: [v * MM for v in t.vector(k, n, "mm", lo=-1e7, hi=1e7)]][0]
+    rng = t.string("rng", max_len=2000)
+    try:
+        state = json.loads(rng)
+        ok = (
+            isinstance(state, dict)
+            and isinstance(state.get("bit_generator"), str)
+            and isinstance(state.get("state"), dict)
+        )
+    except json.JSONDecodeError:
+        ok = False
+    if not ok:
+        raise t.error("rng", rng[:60], "must be the drift generator's state (numpy bit_generator.state as JSON)")
+    snap = {
+        "start_tip_m": mm("start_tip_mm", 3),
+        "start_zeta_m": t.number("start_zeta_mm", "mm", lo=-1e7, hi=1e7) * MM,
+        "motor_m": mm("motor_mm", 5),
+        "true_travel_m": mm("true_travel_mm", 5),
+        "moved_m": mm("moved_mm", 5),
+        "bias": list(t.vector("bias", 5, "", lo=-1.0, hi=1.0)),
+        "slip_seed": t.integer("slip_seed", lo=0, hi=2**63 - 1),
+        "slip_sigma": t.number("slip_sigma", "sqrt(m)", lo=0.0, hi=1.0),
+        "rng": rng,
+    }
+    t.finish()
+    return snap
+
+
 def state_at(
-    robot: RobotSpec, plan, completed: int, counts, done: int, status: str, t_s: float, plan_id: str = ""
+    robot: RobotSpec,
+    plan,
+    completed: int,
+    counts,
+    done: int,
+    status: str,
+    t_s: float,
+    plan_id: str = "",
+    twin: dict | None = None,
 ) -> dict:
     """The state record at measured ``counts``, ``completed`` segments into ``plan`` (``done`` of the
     original plan): tip and ζ by forward kinematics of the counts, from the last completed
@@ -77,7 +140,7 @@ def state_at(
     guess = plan.segments[min(completed, len(plan.segments)) - 1].end.state if completed > 0 else plan.start.state
     travel = counts_to_travel(robot, np.asarray(counts))
     est = forward_kinematics(robot, TipState.home(robot), travel, guess=guess).state
-    return state_record(robot, counts, est, done, status, t_s, plan_id)
+    return state_record(robot, counts, est, done, status, t_s, plan_id, twin)
 
 
 def save_state(path: str | Path, record: dict) -> None:
@@ -136,6 +199,8 @@ def check_state(data: dict, where: str, robot: RobotSpec | None = None) -> dict:
         "status": t.string("status", choices=STATUSES),
         "t_s": t.number("t_s", "s", lo=0.0, hi=1e6),
     }
+    if t.has("twin"):
+        record["twin"] = _read_twin(t.sub("twin"))
     t.finish()
     if record["plan_id"] and not PLAN_ID.fullmatch(record["plan_id"]):
         raise t.error("plan_id", record["plan_id"], "must be 16 lower-case hex digits or empty")

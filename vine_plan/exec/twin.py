@@ -74,6 +74,32 @@ class DriftModel:
         return self.scale * np.concatenate([[tail], walls]), rng
 
 
+class SlipPath:
+    """The membrane's slip on each axis as a Brownian path in the distance its motor has moved
+    [m]: the same travel slips the same, however it was timed, stopped or resumed. Drawn lazily
+    from its own generator, on a grid of :data:`STEP_M`, linear between the grid points."""
+
+    STEP_M = 1e-4
+
+    def __init__(self, seed: int, sigma: float) -> None:
+        self.seed, self.sigma = int(seed), float(sigma)
+        self._rng = np.random.default_rng([self.seed, 0x5119])
+        self._w = np.zeros((2, 5))
+
+    def at(self, d_m: np.ndarray) -> np.ndarray:
+        """Slip at distances moved ``d_m`` (5,) [m]."""
+        x = np.asarray(d_m, float) / self.STEP_M
+        need = int(np.max(x)) + 2
+        if need > len(self._w):
+            n = max(need - len(self._w), 1024)
+            steps = self._rng.normal(0.0, self.sigma * math.sqrt(self.STEP_M), (n, 5))
+            self._w = np.vstack([self._w, self._w[-1] + np.cumsum(steps, axis=0)])
+        i = np.floor(x).astype(int)
+        f = x - i
+        ax = np.arange(5)
+        return self._w[i, ax] * (1.0 - f) + self._w[i + 1, ax] * f
+
+
 @dataclass
 class TwinConfig:
     """Parameters of the twin."""
@@ -110,6 +136,9 @@ class TwinPhysics:
         self.setpoint_counts = self.start_counts.copy()
         self.true_travel_m = np.zeros(5)  # membrane really moved since the start [m]
         self.bias, self.rng = self.cfg.drift.draw()
+        d = self.cfg.drift
+        self.slip = SlipPath(d.seed, d.slip_sigma * d.scale)
+        self.moved_m = np.zeros(5)  # distance each motor has moved since the start [m]
         self.pressure_pa = dict(pressures_pa)
         self.pressure_cmd_pa = dict(pressures_pa)
         self.t = 0.0
@@ -175,8 +204,10 @@ class TwinPhysics:
         self.motor_m = self.motor_m + move
         if self.halted:  # the drives' demand follows the braking profile
             self.setpoint_counts = self.encoder_counts()
-        # membrane: bias plus slip random walk, proportional to the motor's motion
-        slip = self.rng.normal(0.0, self.cfg.drift.slip_sigma * self.cfg.drift.scale, 5) * np.sqrt(np.abs(move))
+        # membrane: bias plus slip, a random walk in the distance moved
+        moved = self.moved_m + np.abs(move)
+        slip = self.slip.at(moved) - self.slip.at(self.moved_m)
+        self.moved_m = moved
         self.true_travel_m = self.true_travel_m + move * (1.0 + self.bias) + slip
         tau = self.cfg.pressure_tau_s
         for ch, cmd in self.pressure_cmd_pa.items():
@@ -211,6 +242,41 @@ class TwinPhysics:
             self._tracker = (self.t, s.tip_m + self.rng.normal(0, noise, 3), s.zeta_m + self.rng.normal(0, noise))
             self._last_tracker_t = self.t
         return self._tracker
+
+    # ---------------------------------------------------------------- truth kept across a resume
+    def snapshot(self) -> dict:
+        """The twin's truth (what no encoder sees), for the state file's ``twin`` section: where the
+        true travel is counted from, the motors, the membrane's true travel, the drawn biases and
+        the drift generator's state [m]."""
+        import json
+
+        return {
+            "start_tip_m": [float(v) for v in self.start.tip_m],
+            "start_zeta_m": float(self.start.zeta_m),
+            "motor_m": [float(v) for v in self.motor_m],
+            "true_travel_m": [float(v) for v in self.true_travel_m],
+            "moved_m": [float(v) for v in self.moved_m],
+            "bias": [float(v) for v in self.bias],
+            "slip_seed": self.slip.seed,
+            "slip_sigma": self.slip.sigma,
+            "rng": json.dumps(self.rng.bit_generator.state),
+        }
+
+    def restore(self, snap: dict) -> None:
+        """Continue the physical run a :meth:`snapshot` was taken of (a resume after a stop or a crash)."""
+        import json
+
+        self.start = TipState(np.asarray(snap["start_tip_m"], float), float(snap["start_zeta_m"]))
+        self.motor_m = np.asarray(snap["motor_m"], float)
+        self.true_travel_m = np.asarray(snap["true_travel_m"], float)
+        self.bias = np.asarray(snap["bias"], float)
+        self.moved_m = np.asarray(snap["moved_m"], float)
+        self.slip = SlipPath(snap["slip_seed"], snap["slip_sigma"])
+        self.rng.bit_generator.state = json.loads(snap["rng"])
+        self.setpoint_counts = self.encoder_counts()
+        self.tpdo_frozen = self.setpoint_counts.copy()
+        self.velocity_m_s = np.zeros(5)
+        self._tip_cache = (None, self.start)
 
     # ---------------------------------------------------------------- faults
     def inject(self, fault: str, axis: int = 1) -> None:

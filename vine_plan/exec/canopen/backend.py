@@ -471,6 +471,11 @@ class CanopenBackend(Backend):
     def true_state(self):
         return self.simulated.true_state if self.simulated is not None else None
 
+    @property
+    def twin(self):
+        """The simulated drives' twin (drills and tests), or None on a real bus."""
+        return getattr(self.simulated, "twin", None)
+
     def close(self) -> None:
         """Stop SYNC, go pre-operational and leave the bus; drives still enabled are stopped
         (and the stop confirmed) first, so close is safe even without :meth:`confirm_stop`."""
