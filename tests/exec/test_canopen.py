@@ -129,3 +129,26 @@ def test_resume_after_operator_stop_on_canopen(robot, short_plan):
         assert res.succeeded, res.reason
     finally:
         be.close()
+
+
+@pytest.mark.parametrize("fault", ["stale-tpdo", "heartbeat-loss"])
+def test_a_real_fault_is_caught_within_its_budget_with_the_simulators_allowance(robot, grasp_plan, fault):
+    """The in-process simulator's allowance (scheduling noise of its own threads) does not hide a
+    real fault: silent position feedback or a lost heartbeat still ends the run within its budget."""
+    from vine_plan.exec.watch import TPDO_PERIODS
+
+    be, _sim, _ = _bus(robot, grasp_plan)
+    try:
+        assert be.feedback_jitter_s == CanopenBackend.feedback_jitter_s + CanopenBackend.simulator_jitter_s
+        ex = Executor(robot, be)
+        ex.injections = [(fault, 2.0)]
+        res = ex.run(grasp_plan)
+    finally:
+        be.close()
+    assert res.status is RunStatus.ABORTED_BY_DRIVE_FAULT, res.reason
+    budget = (
+        TPDO_PERIODS * 0.01 + be.feedback_jitter_s
+        if fault == "stale-tpdo"
+        else ExecConfig().heartbeat_factor * be.heartbeat_period_s + be.feedback_jitter_s
+    )
+    assert res.t_s - 2.0 <= budget + 0.1, (res.t_s, budget)

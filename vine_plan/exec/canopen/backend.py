@@ -93,6 +93,9 @@ class CanopenBackend(Backend):
     name = "canopen"
     feedback_delay_ticks = 2  # applied at the next SYNC, reported by TPDO at the one after
     feedback_jitter_s = 0.3  # SYNC, TPDO and the loop run on separate threads; VM stalls of 150 ms were seen
+    simulator_jitter_s = 0.3
+    """Added to the jitter while simulated drives share this process (drills and tests): under load
+    their SYNC, TPDO and heartbeat threads starve with the loop, a noise real drives do not have."""
     following_error_window_mm = 3.0
     """The drives' own following-error window 0x6065 [mm] (a backstop behind the executor's check)."""
     consumer_heartbeat_factor = 3
@@ -142,6 +145,8 @@ class CanopenBackend(Backend):
         self.sub = dict(spec.pressure_subindex)
         self.ao, self.ai = spec.analog_output_index, spec.analog_input_index
         self.simulated = simulated
+        if simulated is not None:
+            self.feedback_jitter_s = type(self).feedback_jitter_s + self.simulator_jitter_s
         self.channels = list(robot.pressure)
         self._lock = threading.Lock()
         self._counts = np.zeros(5, dtype=np.int64)
