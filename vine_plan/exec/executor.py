@@ -32,6 +32,7 @@ import gc
 import signal
 import sys
 import threading
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -248,7 +249,7 @@ class Executor:
         fb0 = be.read()
         watch = Watch(robot, be, cfg, plan, counts[0], 0.0, fb0.pressures_pa)
         self._save(plan, pr.seg, fb0.counts, "running", 0.0)  # from the first tick: a crash leaves a state
-        next_save = STATE_PERIOD_S
+        next_save = time.monotonic() + STATE_PERIOD_S  # wall time: a crash is a wall-clock event
         tol = {"following_mm": np.round(watch.following.tol_m / MM, 4).tolist(), "goal_mm": cfg.goal_tolerance_mm}
         self.log.write({"type": "event", "event": "tolerances", "t_s": 0.0, **tol})  # for `log plot`
         extra = pr.extra  # inserted correction setpoints
@@ -326,9 +327,9 @@ class Executor:
             self.log.write(rec)
             if status is not None:
                 return self._abort(pr, status, why, axis)
-            if elapsed >= next_save:  # and at a bounded interval, by the writer thread
+            if time.monotonic() >= next_save:  # and at a bounded interval, by the writer thread
                 self._save(plan, pr.seg, fb.counts, "running", elapsed)
-                next_save = elapsed + STATE_PERIOD_S
+                next_save = time.monotonic() + STATE_PERIOD_S
             pr.tick += 1
             if stall_s:  # after this period's setpoints went out, as a host that stalls mid-stream
                 self.clock.sleep_until(self.clock.now() + stall_s)

@@ -34,7 +34,7 @@ PLAN_ID = re.compile(r"[0-9a-f]{16}")
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 """The range of a CiA 402 position (0x6064 and the setpoint objects are INTEGER32) [counts]."""
 STATE_PERIOD_S = 0.25
-"""While streaming, the state is also written this often [s] (besides the stream's start, each
+"""While streaming, the state is also written this often, in wall time [s] (besides the stream's start, each
 segment end and the stop), so that a crash leaves the drives' counts of at most this long ago."""
 MAX_SEGMENTS = 1_000_000
 """Upper bound on ``completed_segments`` (any real plan has far fewer)."""
