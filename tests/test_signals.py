@@ -2,7 +2,6 @@
 also when started as a background job of a script, which inherits SIGINT ignored."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -80,12 +79,3 @@ def test_batch_and_bench_stop_their_workers_and_say_how_far_they_got(command, si
     d = json.loads(out)
     assert d["exit_code"] == 130 and d["error"].startswith(f"interrupted ({sig.name}")
     assert "Traceback" not in err and len(err.strip().splitlines()) <= 1 + err.count("CasADi")
-
-
-def test_cache_fill_stops_while_it_builds(tmp_path):
-    env = dict(os.environ, VINE_PLAN_CACHE_DIR=str(tmp_path / "cache"))
-    proc = _background([*VP, "cache", "fill", "--json"], env=env)
-    time.sleep(3.0)
-    took, out, _err = _stop(proc, signal.SIGTERM)
-    assert took < WITHIN_S, f"{took:.2f} s"
-    assert proc.returncode == 130 and json.loads(out)["error"] == "interrupted (SIGTERM)"

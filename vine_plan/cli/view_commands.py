@@ -77,10 +77,10 @@ def view(args) -> Result:
 
 def _serve(url: str, duration_s: float | None, stop, out: dict) -> Result:
     """Print where the viewer is, then serve until Ctrl-C or SIGTERM (or ``duration_s``)."""
-    print(f"viewer at {url} (Ctrl-C to stop)", file=sys.stderr, flush=True)
     t0 = time.monotonic()
     stopped_by = "duration"
     try:
+        print(f"viewer at {url} (Ctrl-C to stop)", file=sys.stderr, flush=True)  # a signal from here on is a stop
         while duration_s is None or time.monotonic() - t0 < duration_s:
             time.sleep(0.2)
     except KeyboardInterrupt as e:  # SIGINT or SIGTERM (the CLI installs both explicitly)
