@@ -7,6 +7,7 @@ domain logic of their own. A failure is raised as a :class:`VinePlanError`.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -405,6 +406,65 @@ def run(args) -> Result:
         s["error"] = f"run {s['status']}: {s['reason']}"
         return s, ExecutionError.exit_code
     return s, 0
+
+
+def sim_drives(args) -> Result:
+    """Simulated drives on the bus until SIGINT/SIGTERM (or ``--duration``); SIGHUP power-cycles them."""
+    import signal
+    import threading
+    import time
+
+    from vine_plan.exec.backends import _twin_config
+    from vine_plan.exec.sim.bus import SimulatedDrives
+    from vine_plan.exec.sim.serve import serve
+    from vine_plan.plan import load_plan
+
+    robot = _robot(args)
+    plan = load_plan(args.plan, robot)
+    if args.duration is not None and args.duration <= 0:
+        raise InvalidInputError(f"--duration {args.duration!r}: must be a positive number of seconds")
+    if not 0.0 <= args.drift_scale <= 10.0:
+        raise InvalidInputError(f"--drift-scale {args.drift_scale!r}: must be from 0 to 10")
+    try:
+        drives = SimulatedDrives(
+            robot,
+            plan.start.state,
+            plan.motor_counts[0],
+            dict(plan.start_pressure_pa),
+            _twin_config(args),
+            interface=args.interface,
+            channel=args.channel,
+            bitrate=args.bitrate,
+            power_cycled=args.power_cycled,
+        )
+    except Exception as e:  # python-can raises many types for an interface it cannot open
+        raise InvalidInputError(
+            f"cannot open CAN interface {args.interface!r} channel {args.channel!r}: {' '.join(str(e).split())}"
+        ) from e
+    stop, cycle = threading.Event(), threading.Event()
+    why = {"stopped_by": "duration"}
+
+    def on_stop(signum, frame):
+        why["stopped_by"] = signal.Signals(signum).name
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_stop)
+    signal.signal(signal.SIGHUP, lambda signum, frame: cycle.set())
+    if args.duration is not None:
+        timer = threading.Timer(args.duration, stop.set)
+        timer.daemon = True
+        timer.start()
+    t0 = time.monotonic()
+    print(
+        f"simulated drives of {robot.name} on {args.interface} {args.channel} (pid {os.getpid()}; "
+        "SIGHUP power-cycles them, Ctrl-C stops)",
+        file=sys.stderr,
+        flush=True,
+    )
+    out = serve(drives, robot, stop, cycle, args.status)
+    return {**out, **why, "interface": args.interface, "channel": args.channel,
+            "served_s": round(time.monotonic() - t0, 1)}, 0  # fmt: skip
 
 
 def log_plot(args) -> Result:

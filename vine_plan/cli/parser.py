@@ -203,6 +203,28 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--drift-scale", type=finite, default=1.0, help="twin: scale of the calibrated drift (0: ideal)")
     run.add_argument("--fast", action="store_true", help="twin: run in virtual time instead of real time")
 
+    sd = add(
+        sub,
+        "sim-drives",
+        "sim_drives",
+        "simulated drives in their own process on a bus that crosses processes (they outlive a killed host)",
+        "robot",
+        "json",
+    )
+    sd.add_argument("plan", help="plan file (JSON): the twin stands at its start")
+    sd.add_argument("--interface", default="udp_multicast", help="python-can interface (default udp_multicast)")
+    sd.add_argument(
+        "--channel",
+        default="239.74.163.2:43113",
+        help="python-can channel; udp_multicast: GROUP:PORT (one bus per port)",
+    )
+    sd.add_argument("--bitrate", type=count(10_000, 1_000_000), default=1_000_000)
+    sd.add_argument("--power-cycled", action="store_true", help="the drives start as after a power cycle (positions 0)")
+    sd.add_argument("--seed", type=count(0, 2**32 - 1), default=0, help="twin: drift seed")
+    sd.add_argument("--drift-scale", type=finite, default=1.0, help="twin: scale of the calibrated drift (0: ideal)")
+    sd.add_argument("--status", metavar="FILE", help="write the drives' positions and the twin's truth here (JSON)")
+    sd.add_argument("--duration", type=finite, default=None, help="stop after this many seconds (default: a signal)")
+
     lg = sub.add_parser("log", help="run logs")
     lsub = lg.add_subparsers(dest="log_command", required=True, parser_class=Parser)
     lp = add(lsub, "plot", "log_plot", "plot a run log", "robot", "json")

@@ -300,6 +300,17 @@ def run(s: dict) -> list[str]:
     return [f"{k:<21}{v}" for k, v in rows]
 
 
+def sim_drives(d: dict) -> list[str]:
+    """Text for ``sim-drives``."""
+    states = ", ".join(f"{a} {st}" for a, st in d["states"].items())
+    tip = ", ".join(f"{v:.3f}" for v in d["true_tip_mm"])
+    return [
+        f"simulated drives on {d['interface']} {d['channel']}: served {d['served_s']} s, stopped by {d['stopped_by']}",
+        f"{d['syncs']} SYNCs; drives {states}",
+        f"twin: tip ({tip}) mm, membrane offset {d['true_zeta_mm']:.3f} mm",
+    ]
+
+
 def log_plot(d: dict) -> list[str]:
     """Text for ``log plot``."""
     return [f"{d['log']}: {d['records']} records", *_figure_line(d)]

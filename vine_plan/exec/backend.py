@@ -158,6 +158,13 @@ class Backend:
     def close(self) -> None:
         """Release the bus and threads."""
 
+    home_reference = None
+    """The counts the drives were homed to, which they keep while powered (CANopen), or None; the state
+    file records it, so a later host knows drives that kept it from drives that lost it."""
+    kept_home = False
+    """The drives still held the state file's home reference at bring-up (powered all along): their
+    counts are the robot's position, newer than the state file's."""
+
     def twin_truth(self) -> dict | None:
         """A simulated robot's truth (:meth:`TwinPhysics.snapshot`), None for a real one."""
         twin = getattr(self, "twin", None)

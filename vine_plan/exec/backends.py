@@ -66,8 +66,7 @@ def _canopen(robot, o, start, counts0, pressures, home):
             simulated=sim,
             drive_mode=o.drive_mode,
             buffer_depth_s=o.buffer_depth_ms / 1e3,
-            home_counts=home[0],
-            home_from_state=home[1],
+            homing=home,
         )
         return be, RealClock()
     except BaseException:
@@ -77,10 +76,11 @@ def _canopen(robot, o, start, counts0, pressures, home):
 
 
 BACKENDS: dict[str, Callable] = {"sim": _sim, "canopen": _canopen, "dry-run": _dry_run}
-"""Backend name → builder ``(robot, options, start, counts0, pressures_pa, home) -> (backend, clock)``."""
+"""Backend name → builder ``(robot, options, start, counts0, pressures_pa, homing) -> (backend, clock)``
+(``homing``: :class:`vine_plan.exec.canopen.setup.Homing`, canopen only)."""
 
 
-def build_backend(robot, options, start, counts0, pressures, home=(None, False)):
+def build_backend(robot, options, start, counts0, pressures, home=None):
     """The backend ``options.backend`` names, and its clock."""
     builder = BACKENDS.get(options.backend)
     if builder is None:

@@ -144,7 +144,7 @@ class Executor:
             )
         measured = self.backend.connect()
         problems = self.validate(plan, measured)
-        reason = state_mismatch(self.robot, self.state_path, measured, self.cfg.start_tolerance_mm)
+        reason = state_mismatch(self.robot, self.state_path, measured, self.cfg.start_tolerance_mm, self.backend)
         if reason:
             problems.append(reason)
         if problems:
@@ -498,15 +498,15 @@ class Executor:
         if not self.state_path:
             return
         args = (plan, completed, np.array(counts, dtype=np.int64), status, t, self.segment_offset + completed)
-        args += (self.backend.twin_truth(),)  # a simulated robot's truth at the same instant
+        args += (self.backend.twin_truth(), self.backend.home_reference)  # a twin's truth at the same instant
         if self.writer is not None:
             self.writer.submit(self._save_now, *args)
         else:
             self._save_now(*args)
 
-    def _save_now(self, plan: Plan, completed: int, counts, status: str, t: float, done: int, twin) -> None:
+    def _save_now(self, plan: Plan, completed: int, counts, status: str, t: float, done: int, twin, homing) -> None:
         """See :func:`vine_plan.exec.state.state_at`; ``done`` segments of the original plan."""
-        rec = state_at(self.robot, plan, completed, counts, done, status, t, self.plan_id, twin)
+        rec = state_at(self.robot, plan, completed, counts, done, status, t, self.plan_id, twin, homing)
         save_state(self.state_path, rec)
 
     def _correction(self, plan: Plan, seg: int, fb, t: float):

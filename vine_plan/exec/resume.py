@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from vine_plan.errors import InvalidInputError
-from vine_plan.exec.state import load_state, state_counts
-from vine_plan.models.kinematics import TipState, counts_to_travel, travel_to_counts
+from vine_plan.exec.state import STATE_PERIOD_S, load_state, state_counts
+from vine_plan.models.kinematics import TipState, counts_to_travel, forward_kinematics, travel_to_counts
 from vine_plan.plan import Plan
 from vine_plan.planning.timing import MOTOR_DT, time_motion
 from vine_plan.robot.spec import AXES, RobotSpec
@@ -58,10 +58,12 @@ class ResumePoint:
     """A simulated robot's truth when the state was saved (its twin section), or None."""
 
 
-def state_mismatch(robot: RobotSpec, state_path: str | Path | None, measured, tolerance_mm: float) -> str:
+def state_mismatch(robot: RobotSpec, state_path: str | Path | None, measured, tolerance_mm: float, backend=None) -> str:
     """Why the drives' positions contradict the state file (empty when they agree or there is
-    no state file): an axis further than ``tolerance_mm`` from the saved position."""
-    if not state_path:
+    no state file): an axis further than ``tolerance_mm`` from the saved position. Drives that kept
+    their home reference (``backend.kept_home``) are the newer record: :func:`resume_from_drives`
+    checked them against the plan instead."""
+    if not state_path or getattr(backend, "kept_home", False):
         return ""
     st = load_state(state_path, robot)
     if st is None:
@@ -100,6 +102,52 @@ def resume_from_state(robot: RobotSpec, plan: Plan, state_path: str | Path | Non
     start = TipState(np.array(st["tip_mm"]) * MM, st["zeta_mm"] * MM)
     rest = retime_rest(robot, plan, first, counts)
     return ResumePoint(rest, counts, start, pid, interrupted_segment(plan, first), st.get("twin"))
+
+
+RUN_ON_S = 2.5
+"""How long drives may have gone on after their host died, besides the state's period and the heartbeat
+timeout [s]: the motion already in an IPM buffer (2 s at most, ``--buffer-depth-ms``) and the quick stop."""
+RESUME_TOLERANCE_MM = 4.0
+"""How far off the plan's path drives that lost their host may stand [mm]: their following-error window
+0x6065 (3 mm), plus a quick stop's overshoot."""
+
+
+def resume_from_drives(robot: RobotSpec, plan: Plan, state_path: str | Path, measured) -> ResumePoint:
+    """The rest of ``plan`` from the drives' own counts, when they kept their home reference (powered
+    since the state was saved: after a host crash they are newer than the file, which is up to
+    :data:`STATE_PERIOD_S` old and was written while the robot moved).
+
+    The counts must be explained by the plan: on each axis within the path the plan takes from where
+    the saved counts fall in the running segment to :data:`RUN_ON_S` plus the state period and the
+    heartbeat timeout later, ± :data:`RESUME_TOLERANCE_MM`; else a one-line refusal (the axis moved
+    while the host was away). The rest is re-timed from the nearest point of that path, and the tip
+    and membrane offset are the forward kinematics of the counts."""
+    point = resume_from_state(robot, plan, state_path)  # the refusals of a state of another plan, or done
+    st = load_state(state_path, robot)
+    saved, m = state_counts(st), np.asarray(measured, dtype=np.int64)
+    tol = RESUME_TOLERANCE_MM * MM * robot.counts_per_m
+    seg = plan.segments[st["completed_segments"]]
+    a, b = round(seg.t_start_s / MOTOR_DT), round((seg.t_start_s + seg.duration_s) / MOTOR_DT)
+    counts = plan.motor_counts
+    k_saved = a + int(np.argmin(np.max(np.abs(counts[a : b + 1] - saved) / tol, axis=1)))
+    window_s = STATE_PERIOD_S + 3 * robot.canopen.heartbeat_ms / 1e3 + RUN_ON_S
+    path = counts[k_saved : min(len(counts), k_saved + math.ceil(window_s / MOTOR_DT) + 1)]
+    lo, hi = np.minimum(path.min(axis=0), saved) - tol, np.maximum(path.max(axis=0), saved) + tol
+    out = (m < lo) | (m > hi)
+    if out.any():
+        k = int(np.argmax(out))
+        raise InvalidInputError(
+            f"--resume: drive {AXES[k]} reports {int(m[k])} counts, outside what the plan explains since the state "
+            f"file's {int(saved[k])} ({int(np.ceil(lo[k]))} to {int(hi[k])}: the plan's path for {window_s:.2f} s, "
+            f"± {RESUME_TOLERANCE_MM:g} mm): the axis moved while the host was away; check the robot, then home it "
+            "at the plan's start with --confirm-home and no state file"
+        )
+    tick = k_saved + int(np.argmin(np.max(np.abs(path - m) / tol, axis=1)))
+    seg_k = interrupted_segment(plan, tick)
+    guess = plan.segments[seg_k].end.state
+    start = forward_kinematics(robot, TipState.home(robot), counts_to_travel(robot, m), guess=guess).state
+    rest = retime_rest(robot, plan, tick, m)
+    return replace(point, plan=rest, counts=m, start=start, segment_offset=seg_k, twin=None)
 
 
 def retime_rest(robot: RobotSpec, plan: Plan, tick: int, measured_counts) -> Plan:

@@ -22,7 +22,7 @@ from vine_plan.exec.backends import BACKENDS, build_backend
 from vine_plan.exec.config import PRESSURE_POLICIES
 from vine_plan.exec.executor import ExecConfig, Executor
 from vine_plan.exec.result import Drill
-from vine_plan.exec.resume import resume_from_state
+from vine_plan.exec.resume import resume_from_drives, resume_from_state
 from vine_plan.exec.state import load_state
 from vine_plan.plan import Plan
 from vine_plan.robot.spec import AXES, RobotSpec
@@ -133,19 +133,29 @@ def check_options(options: RunOptions, robot: RobotSpec | None = None) -> None:
         )
 
 
-def home_counts(robot: RobotSpec, options: RunOptions, plan: Plan, counts0) -> tuple[np.ndarray | None, bool]:
-    """canopen: the counts to home the drives to, and whether they come from the state file.
+def homing(robot: RobotSpec, options: RunOptions, plan: Plan, counts0):
+    """canopen: where the counts come from at bring-up (:class:`~vine_plan.exec.canopen.setup.Homing`).
 
-    The state file's counts when it exists (so counts mean the same membrane position after a
-    power cycle); else the plan's start when the operator confirmed the robot stands there;
-    else a one-line refusal (a powered-up EPOS2 reports 0 wherever the membrane is)."""
+    With a state file: drives that still hold the home reference it recorded were powered all along
+    and keep their counts; others are homed to the file's counts (so counts mean the same membrane
+    position after a power cycle), which the file gives only when it was saved at a standstill. Without
+    one: the plan's start when the operator confirmed the robot stands there; else a one-line refusal
+    (a powered-up EPOS2 reports 0 wherever the membrane is). None for other backends."""
     if options.backend != "canopen":
-        return None, False
+        return None
+    from vine_plan.exec.canopen.setup import Homing
+
     state = load_state(options.state, robot) if options.state else None
     if state is not None:
-        return np.array([state["counts"][a] for a in AXES], dtype=np.int64), True
+        ref = state.get("homing", {}).get("reference_counts")
+        return Homing(
+            np.array([state["counts"][a] for a in AXES], dtype=np.int64),
+            True,
+            None if ref is None else np.array([ref[a] for a in AXES], dtype=np.int64),
+            at_standstill=state["status"] != "running",
+        )
     if options.confirm_home:
-        return np.asarray(counts0, dtype=np.int64), False
+        return Homing(np.asarray(counts0, dtype=np.int64), False)
     raise InvalidInputError(
         "canopen: no state file to home the drives from; if the robot stands at the plan's start "
         f"({plan.start.describe()}) run with --confirm-home, "
@@ -183,6 +193,7 @@ def run_plan(
     counts0 = plan.motor_counts[0]
     origin: dict = {}
     point = None
+    full = plan
     if options.resume:  # the rest from where the state says; the twin starts there, not at the plan's start
         point = resume_from_state(robot, plan, options.state)
         plan, counts0, start = point.plan, point.counts, point.start
@@ -194,12 +205,18 @@ def run_plan(
             f"({plan.duration_s:.2f} s); it would never fire"
         )
     pressures = dict(plan.start_pressure_pa)
-    home = home_counts(robot, options, plan, counts0)
+    home = homing(robot, options, plan, counts0)
     backend, clock = build_backend(robot, options, start, counts0, pressures, home)
     if point is not None and point.twin is not None:
         backend.restore_twin(point.twin)  # the same physical run goes on (a real robot has no twin)
     ex = None
     try:
+        if point is not None and options.backend == "canopen":
+            measured = backend.connect()
+            if backend.kept_home:  # powered all along: their counts are newer than the state file's
+                point = resume_from_drives(robot, full, options.state, measured)
+                plan = point.plan
+                origin = {"original_id": point.plan_id, "segment_offset": point.segment_offset}
         rt = options.realtime if options.realtime is not None else options.backend == "canopen"
         cfg = ExecConfig(
             closed_loop=options.closed_loop,

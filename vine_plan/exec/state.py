@@ -49,10 +49,12 @@ def state_record(
     t_s: float,
     plan_id: str = "",
     twin: dict | None = None,
+    homing=None,
 ) -> dict:
     """The state file's content (``segment``: segments of the plan ``plan_id`` completed; ``twin``:
     a simulated robot's truth, :meth:`~vine_plan.exec.twin.TwinPhysics.snapshot`, kept in a
-    twin-only section that a real robot's state never has)."""
+    twin-only section that a real robot's state never has; ``homing``: the counts the drives were
+    homed to, which they keep while powered (CANopen), or None)."""
     c = np.asarray(counts, dtype=np.int64)
     home_counts = np.zeros(5, dtype=np.int64)
     inv = inventory(robot, counts_to_travel(robot, c - home_counts))
@@ -60,7 +62,7 @@ def state_record(
         "schema": STATE_SCHEMA,
         "robot_hash": robot.hash,
         "robot": robot.name,
-        "counts": dict(zip(AXES, (int(v) for v in c), strict=True)),
+        "counts": _axes_counts(c),
         "tip_mm": np.round(estimate.tip_m / MM, 6).tolist(),
         "zeta_mm": round(estimate.zeta_m / MM, 6),
         "tools_zeta_mm": {k: round(v / MM, 6) for k, v in tool_offsets(robot, estimate.zeta_m).items()},
@@ -73,7 +75,12 @@ def state_record(
         "status": status,
         "t_s": round(t_s, 6),
         **({} if twin is None else {"twin": _twin_dict(twin)}),
+        **({} if homing is None else {"homing": {"reference_counts": _axes_counts(homing)}}),
     }
+
+
+def _axes_counts(counts) -> dict:
+    return dict(zip(AXES, (int(v) for v in counts), strict=True))
 
 
 def _twin_dict(snap: dict) -> dict:
@@ -131,6 +138,7 @@ def state_at(
     t_s: float,
     plan_id: str = "",
     twin: dict | None = None,
+    homing=None,
 ) -> dict:
     """The state record at measured ``counts``, ``completed`` segments into ``plan`` (``done`` of the
     original plan): tip and ζ by forward kinematics of the counts, from the last completed
@@ -140,7 +148,7 @@ def state_at(
     guess = plan.segments[min(completed, len(plan.segments)) - 1].end.state if completed > 0 else plan.start.state
     travel = counts_to_travel(robot, np.asarray(counts))
     est = forward_kinematics(robot, TipState.home(robot), travel, guess=guess).state
-    return state_record(robot, counts, est, done, status, t_s, plan_id, twin)
+    return state_record(robot, counts, est, done, status, t_s, plan_id, twin, homing)
 
 
 def save_state(path: str | Path, record: dict) -> None:
@@ -201,6 +209,12 @@ def check_state(data: dict, where: str, robot: RobotSpec | None = None) -> dict:
     }
     if t.has("twin"):
         record["twin"] = _read_twin(t.sub("twin"))
+    if t.has("homing"):
+        h = t.sub("homing")
+        ref = h.sub("reference_counts")
+        record["homing"] = {"reference_counts": {a: ref.integer(a, lo=INT32_MIN, hi=INT32_MAX) for a in AXES}}
+        ref.finish()
+        h.finish()
     t.finish()
     if record["plan_id"] and not PLAN_ID.fullmatch(record["plan_id"]):
         raise t.error("plan_id", record["plan_id"], "must be 16 lower-case hex digits or empty")

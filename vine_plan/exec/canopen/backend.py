@@ -55,6 +55,7 @@ from vine_plan.exec.canopen.cia402 import (
     HOST_NODE_ID,
     QS_OPTION,
     STATE_AFTER,
+    bus_config,
     io_od,
     nmt_state_name,
     state_of_statusword,
@@ -116,6 +117,7 @@ class CanopenBackend(Backend):
         buffer_depth_s: float = 0.3,
         home_counts=None,
         home_from_state: bool = False,
+        homing: setup.Homing | None = None,
     ) -> None:
         try:
             import canopen  # noqa: F401
@@ -133,8 +135,11 @@ class CanopenBackend(Backend):
         self.drive_mode, self.mode = self.profile.mode(drive_mode)
         self.drive_timed = self.profile.drive_timed(self.mode)
         self.buffer_depth_s = buffer_depth_s
-        self.home_counts = None if home_counts is None else np.asarray(home_counts, dtype=np.int64)
-        self.home_from_state = home_from_state
+        homing = homing or setup.Homing(home_counts, home_from_state)
+        self.homing = homing
+        """Where the counts come from at bring-up (homing to given counts; the state file's reference)."""
+        self.home_counts = None if homing.counts is None else np.asarray(homing.counts, dtype=np.int64)
+        self.home_from_state = homing.from_state
         self.counts_before_homing: list[int] | None = None
         """What the drives reported before homing (0 after a power cycle)."""
         spec = robot.canopen
@@ -190,7 +195,7 @@ class CanopenBackend(Backend):
         logging.getLogger("canopen").addHandler(logging.NullHandler())  # its warnings are ours to report, in one line
         net = canopen.Network()
         try:
-            net.connect(interface=self.interface, channel=self.channel, bitrate=self.bitrate)
+            net.connect(**bus_config(self.interface, self.channel, self.bitrate))
         except Exception as e:  # python-can raises many types (CanError, OSError, ImportError, ValueError)
             raise InvalidInputError(
                 f"cannot open CAN interface {self.interface!r} channel {self.channel!r}: {' '.join(str(e).split())}"
@@ -217,10 +222,10 @@ class CanopenBackend(Backend):
             raise ExecutionError(f"node ID {HOST_NODE_ID} is the host's heartbeat ID; give the drives other IDs")
         # the host's own heartbeat, supervised by every drive (0x1016) from here on
         self._host_hb = self.net.send_periodic(HEARTBEAT_COB + HOST_NODE_ID, bytes([0x05]), self.heartbeat_period_s)
-        counts = []
+        counts, marks = [], []
         for axis, node in enumerate(self.nodes):
             node.nmt.state = "PRE-OPERATIONAL"
-            setup.configure_safety(self, axis, node)
+            marks.append(setup.configure_safety(self, axis, node))
             setup.select_mode(axis, node, self.mode)
             tpdo2 = self.stream.on_tpdo2(axis) if self.stream is not None else self._on_following_error(axis)
             self.profile.configure_mode(self, axis, node, self.mode, self._on_tpdo(axis), tpdo2)
@@ -236,8 +241,13 @@ class CanopenBackend(Backend):
         setup.map_pdo(self.io.tpdo[1], [(self.ai, self.sub[ch]) for ch in self.channels], 1, self._on_io_tpdo)
         self._counts = np.array(counts, dtype=np.int64)
         self.counts_before_homing = [int(c) for c in counts]
-        if self.home_counts is not None and self.home_from_state:
-            setup.check_before_homing(self.robot, self.counts_before_homing, self.home_counts)
+        reset = setup.check_left_states(self, marks)
+        if setup.kept_home(self, marks, self.homing.reference):  # powered since: their counts are the robot's
+            self.kept_home, self.home_counts = True, None
+            self.home_reference = np.asarray(self.homing.reference, dtype=np.int64)
+        elif self.home_counts is not None and self.home_from_state:
+            before, standstill = self.counts_before_homing, self.homing.at_standstill
+            setup.check_before_homing(self.robot, before, self.home_counts, standstill)
         if self.simulated is not None:
             self.simulated.true_state  # noqa: B018 - build the twin's FK Jacobian before streaming
         # a consumer supervises from the first heartbeat it receives: let every drive see one
@@ -248,6 +258,9 @@ class CanopenBackend(Backend):
         self.net.nmt.state = "OPERATIONAL"
         self.io.nmt.state = "OPERATIONAL"
         self._sync(cyclic=True)
+        if reset:  # left stopped (or faulted by the lost heartbeat) by a host that died
+            self._send(self._counts, CW_FAULT_RESET)
+            self._wait_states("SWITCH ON DISABLED")
         for cw in (CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE):
             self._send(self._counts, cw)
             self._wait_states(STATE_AFTER[cw])
@@ -271,6 +284,7 @@ class CanopenBackend(Backend):
             setup.select_mode(axis, node, self.mode)
         with self._lock:
             self._counts = self.home_counts.copy()
+        self.home_reference = self.home_counts.copy()
         end = time.monotonic() + 1.0  # the TPDOs report the homed positions
         while time.monotonic() < end:
             with self._lock:

@@ -198,3 +198,23 @@ def io_od(node_id: int, subindices=(1, 2, 3), ao: int = 0x6411, ai: int = 0x6401
     v += [(ao, 0, "AO count", n, "u8", 1)] + [(ao, i, f"AO {i}", 0, "i16", 1) for i in range(1, n + 1)]
     v += [(ai, 0, "AI count", n, "u8", 1)] + [(ai, i, f"AI {i}", 0, "i16", 1) for i in range(1, n + 1)]
     return build_od(node_id, v + pdo_entries(node_id, ((RPDO1_COB, TPDO1_COB),)))
+
+
+# ---------------------------------------------------------------------- the bus
+def bus_config(interface: str, channel: str, bitrate: int) -> dict:
+    """python-can's arguments for a bus (``canopen.Network.connect``): ``interface``, ``channel`` and
+    ``bitrate``, and for ``udp_multicast`` (a bus that crosses processes on one host, as simulated drives
+    in their own process need) a channel ``GROUP:PORT`` (IPv6: ``[GROUP]:PORT``) split into the
+    multicast group and its UDP port: the group alone does not separate two buses on one host (a
+    socket bound to a port receives every group joined on it), the port does."""
+    out: dict = {"interface": interface, "channel": channel, "bitrate": bitrate}
+    if interface != "udp_multicast":
+        return out
+    group, sep, port = channel.rpartition(":") if not channel.endswith("]") else ("", "", "")
+    if sep and port.isdigit() and (group.startswith("[") or ":" not in group):
+        if not 1024 <= int(port) <= 65535:
+            raise ValueError(f"channel {channel!r}: port {port} must be from 1024 to 65535")
+        out.update(channel=group.strip("[]"), port=int(port))
+    else:
+        out["channel"] = channel.strip("[]")
+    return out

@@ -12,8 +12,13 @@ profile's (:mod:`vine_plan.exec.canopen.profile`).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+import numpy as np
+
 from vine_plan.errors import ExecutionError
-from vine_plan.exec.canopen.cia402 import HOST_NODE_ID
+from vine_plan.exec.canopen.cia402 import EMCY_HEARTBEAT, HOST_NODE_ID, state_of_statusword
+from vine_plan.exec.state import STATE_PERIOD_S
 from vine_plan.robot.spec import AXES
 from vine_plan.units import MM
 
@@ -68,23 +73,87 @@ def select_mode(axis: int, node, mode: int) -> None:
         raise ExecutionError(f"{drive_name(axis, node)} reports mode {got} on 0x6061, not the mode {mode} selected")
 
 
-def configure_safety(be, axis: int, node) -> None:
-    """Identity check, then heartbeat supervision, stop reactions and the following-error window."""
+def configure_safety(be, axis: int, node) -> tuple[int, int, int]:
+    """Identity check, then heartbeat supervision, stop reactions and the following-error window.
+    Returns what the drive held before (:func:`drive_marks`)."""
     be.identity.append(be.profile.check_identity(axis, node))
-    consumer_ms = be.consumer_heartbeat_factor * be.heartbeat_ms
-    checked(axis, node, 0x1016, 1, (HOST_NODE_ID << 16) | consumer_ms)
+    marks = drive_marks(be, node)  # before this host writes over the last one's
+    checked(axis, node, 0x1016, 1, consumer_heartbeat(be))
     checked(axis, node, 0x6007, 0, be.abort_connection_option)
     checked(axis, node, 0x605A, 0, be.quick_stop_option)
     checked(axis, node, 0x6085, 0, be.profile.quick_stop_deceleration(be.robot, axis))
     window = round(be.following_error_window_mm * MM * be.robot.counts_per_m[axis])
     checked(axis, node, 0x6065, 0, window)
     node.sdo[0x1017].raw = be.heartbeat_ms
+    return marks
 
 
-def check_before_homing(robot, before, home_counts) -> None:
+@dataclass(frozen=True)
+class Homing:
+    """Where a run's counts come from at bring-up (see :func:`vine_plan.exec.session.homing`)."""
+
+    counts: np.ndarray | None = None
+    """Home every drive to these counts (None: no homing)."""
+    from_state: bool = False
+    """``counts`` are the state file's (else the plan's start the operator confirmed)."""
+    reference: np.ndarray | None = None
+    """The home reference the state file recorded: drives that still hold it were powered all along,
+    and their counts are newer than the file's."""
+    at_standstill: bool = True
+    """The state file was saved at a confirmed standstill (not by a periodic write mid-motion)."""
+
+
+def consumer_heartbeat(be) -> int:
+    """The 0x1016:1 value the host writes to every drive (its node id, three heartbeat periods)."""
+    return (HOST_NODE_ID << 16) | (be.consumer_heartbeat_factor * be.heartbeat_ms)
+
+
+def drive_marks(be, node) -> tuple[int, int, int]:
+    """What a drive still holds from the last host, read before this one writes anything: its
+    consumer heartbeat 0x1016:1, its home position object (the profile's) and its statusword."""
+    return int(node.sdo[0x1016][1].raw), int(node.sdo[be.profile.home_position_index].raw), int(node.sdo[0x6041].raw)
+
+
+def kept_home(be, marks, reference) -> bool:
+    """Every drive still holds this host's heartbeat supervision and the home position it was homed
+    to (``reference``, from the state file): powered since that homing, so its counts are the robot's.
+    A power cycle resets both objects to their defaults."""
+    if reference is None:
+        return False
+    want = consumer_heartbeat(be)
+    return all(c == want and h == int(r) for (c, h, _sw), r in zip(marks, reference, strict=True))
+
+
+def check_left_states(be, marks) -> bool:
+    """The states the last host left the drives in; True when a fault reset must bring them to SWITCH
+    ON DISABLED first (QUICK STOP ACTIVE after a lost host, or FAULT by the lost heartbeat). A drive in
+    FAULT for another cause is refused: that cause is for the operator to clear."""
+    reset = False
+    for axis, (node, (_c, _h, sw)) in enumerate(zip(be.nodes, marks, strict=True)):
+        state = state_of_statusword(sw)
+        if state == "FAULT":
+            code = int(node.sdo[0x603F].raw)
+            if code != EMCY_HEARTBEAT:
+                raise ExecutionError(
+                    f"{drive_name(axis, node)} is in FAULT with error code 0x{code:04X}: clear its cause, "
+                    "fault-reset it (EPOS Studio or the drive's own panel), then run again"
+                )
+        reset |= state != "SWITCH ON DISABLED"
+    return reset
+
+
+def check_before_homing(robot, before, home_counts, at_standstill: bool = True) -> None:
     """Homing from a state file: each drive must report either the state's counts (it stayed
     powered, within 0.5 mm) or 0 (a power-up); anything else means the axis moved while the host
-    was away."""
+    was away. A state saved mid-motion (the host died while the robot moved) gives no counts to home
+    to: drives that lost their positions since are refused."""
+    if not at_standstill:
+        raise ExecutionError(
+            "the drives lost their home position (a power cycle: 0x1016 and the home position are at their "
+            "defaults) after the host stopped mid-motion, and the state file's counts are of up to "
+            f"{STATE_PERIOD_S} s before that stop: the membrane's position is unknown; check the robot, then "
+            "home it at the plan's start with --confirm-home and no state file"
+        )
     tol = 0.5 * MM * robot.counts_per_m
     for axis, (got, want) in enumerate(zip(before, home_counts, strict=True)):
         if abs(got - want) > tol[axis] and got != 0:

@@ -60,6 +60,7 @@ from vine_plan.exec.canopen.cia402 import (
     RPDO2_COB,
     SW,
     SYNC_COB,
+    bus_config,
     io_od,
 )
 from vine_plan.exec.canopen.profile import drive_profile
@@ -161,7 +162,7 @@ class SimulatedDrives:
         self.channels = list(robot.pressure)
         self.analog_per_kpa = spec.analog_counts_per_kpa
         self.net = canopen.Network()
-        self.net.connect(interface=interface, channel=channel, bitrate=bitrate, receive_own_messages=False)
+        self.net.connect(**bus_config(interface, channel, bitrate), receive_own_messages=False)
         self.bus_time = BusTime(bitrate)
         """Bus occupancy per SYNC period (see :meth:`bus_load`)."""
         self.net.notifier.add_listener(self.bus_time)
@@ -188,11 +189,7 @@ class SimulatedDrives:
             self.net.add_node(node)
             d = drive_cls(node, axis, profile, robot.counts_per_rev)
             d.lag_s = self.twin.cfg.lag_s
-            d.offset = int(start_counts[axis]) if power_cycled else 0
-            d.set(0x6064, int(start_counts[axis]) - d.offset, "<i")
-            d.set(profile.setpoint_index, int(start_counts[axis]) - d.offset, "<i")
-            d.set(0x6041, SW["SWITCH ON DISABLED"], "<H")
-            d.publish()
+            self._power_on(d, int(start_counts[axis]), int(start_counts[axis]) if power_cycled else 0)
             node.add_write_callback(self._on_write(d))
             self.net.subscribe(RPDO1_COB + nid, self._on_rpdo(d, 1))
             self.net.subscribe(RPDO2_COB + nid, self._on_rpdo(d, 2))
@@ -209,6 +206,8 @@ class SimulatedDrives:
         self.net.subscribe(RPDO1_COB + io_node_id, self._on_io_rpdo)
         self.net.subscribe(SYNC_COB, self._on_sync)
         self.sync_count = 0
+        self._last_sync: float | None = None
+        """Monotonic time of the last SYNC (or of the last period the drives ran on their own clock)."""
         self.history: deque = deque(maxlen=5000)
         """Per SYNC: (sync count, positions (5,), drive states, demands (5,)), in drive coordinates."""
         self._stop = threading.Event()
@@ -217,6 +216,38 @@ class SimulatedDrives:
 
     def _nodes(self):
         return [d.node for d in self.drives] + [self.io]
+
+    @staticmethod
+    def _power_on(d: SimDrive, enc: int, offset: int) -> None:
+        """A drive as it powers up with the motor at the twin's encoder count ``enc``: position actual and
+        setpoint ``enc − offset``, SWITCH ON DISABLED."""
+        d.offset = offset
+        d.set(0x6064, enc - offset, "<i")
+        d.set(d.profile.setpoint_index, enc - offset, "<i")
+        d.set(0x6041, SW["SWITCH ON DISABLED"], "<H")
+        d.publish()
+
+    def power_cycle(self) -> None:
+        """Every node loses power and comes back (a drill while no host is on the bus): the object
+        dictionaries at their defaults (no heartbeat supervision 0x1016, no home position, PDOs as
+        shipped), SWITCH ON DISABLED, a boot-up message and PRE-OPERATIONAL, and every position actual 0
+        wherever the motor stands (incremental encoders). The twin keeps its truth: the membrane did not move."""
+        with self.lock:
+            enc = self.twin.encoder_counts()
+            for node in self._nodes():
+                node.nmt.stop_heartbeat()
+                node.data_store.clear()
+            for d in self.drives:
+                lag = d.lag_s
+                type(d).__init__(d, d.node, d.axis, d.profile, d.counts_per_rev)  # the drive's own state, as shipped
+                d.lag_s = lag
+                self._power_on(d, int(enc[d.axis]), int(enc[d.axis]))
+            self.io_latched, self.pressure_stuck = None, False
+            self.hb_seen.clear()
+            for node in self._nodes():
+                node.nmt.state = "PRE-OPERATIONAL"
+                self._nmt_seen[node.id] = node.nmt.state
+                self.net.send_message(HEARTBEAT_COB + node.id, bytes([_NMT_BYTE["INITIALISING"]]))  # boot-up
 
     # --------------------------------------------------------------- SDO and NMT side
     def _on_write(self, d: SimDrive):
@@ -258,6 +289,7 @@ class SimulatedDrives:
                 now = time.monotonic()
                 for d in self.drives:
                     d.supervise(self.hb_seen, now)
+                self._free_run(now)
 
     # --------------------------------------------------------------- PDO side
     def _on_rpdo(self, d: SimDrive, n: int):
@@ -299,7 +331,6 @@ class SimulatedDrives:
         return b"".join(node.get_data(index, sub) for index, sub, _bits in _mapping(node, base))
 
     def _on_sync(self, can_id, data, timestamp) -> None:
-        out = []
         with self.lock:
             now = self.clock()
             # when the frame was on the bus (python-can stamps it with the wall clock), not when this
@@ -309,58 +340,72 @@ class SimulatedDrives:
             self.bus_time.sync(now)
             self._syncs.append((on_bus, tuple(d.setpoints_received() for d in self.drives)))
             self.sync_count += 1
-            tw = self.twin
-            enc = tw.encoder_counts()
-            sp = tw.setpoint_counts.copy()
-            demand = np.zeros(5, np.int64)
-            for d in self.drives:
-                for n in (1, 2):
-                    if d.latched[n] is not None and d.node.nmt.state == "OPERATIONAL":
-                        self._apply(d, n, d.latched[n])
-                    d.latched[n] = None
-                demand[d.axis] = d.setpoint(d.commanded(), int(enc[d.axis]) - d.offset, MOTOR_DT)
-                sp[d.axis] = demand[d.axis] + d.offset
-            if self.io_latched is not None and self.io.nmt.state == "OPERATIONAL":
-                self._decode(self.io, 0x1600, self.io_latched)
-                if not self.pressure_stuck:
-                    tw.pressure_cmd_pa.update(
-                        {
-                            ch: struct.unpack("<h", self.io.get_data(self.ao, self.sub[ch]))[0]
-                            / self.analog_per_kpa
-                            * KPA
-                            for ch in self.channels
-                        }
-                    )
-            self.io_latched = None
-            tw.halted = False  # every drive controls its own setpoint (hold, ramp or follow)
-            tw.command(sp)
-            tw.step(MOTOR_DT)  # one SYNC period
-            enc = tw.encoder_counts()
-            for d in self.drives:
-                if tw.fault[d.axis] and d.state != "FAULT":
-                    d.fault(EMCY_FOLLOWING_ERROR if tw.stuck[d.axis] else EMCY_DRIVE_FAULT)
-                err = int(sp[d.axis] - enc[d.axis])
-                if abs(err) > d.get(0x6065, "<I") and d.state in ("OPERATION ENABLED", "QUICK STOP ACTIVE"):
-                    d.fault(EMCY_FOLLOWING_ERROR)
-                d.measured(int(enc[d.axis]) - d.offset, MOTOR_DT)
-                d.report_following_error(err)
-            offsets = np.array([d.offset for d in self.drives], np.int64)
-            states = tuple(d.state for d in self.drives)
-            self.history.append((self.sync_count, enc - offsets, states, demand))
-            for ch in self.channels:
-                self.io.data_store.setdefault(self.ai, {})[self.sub[ch]] = struct.pack(
-                    "<h", round(tw.pressure_pa[ch] / KPA * self.analog_per_kpa)
-                )
-            for d in self.drives:
-                for n in (1, 2):
-                    cob = d.tpdo_cob(self.sync_count, now, n)
-                    if cob is not None and _mapping(d.node, 0x1A00 + n - 1):
-                        out.append((cob, self._encode(d.node, 0x1A00 + n - 1)))
-            io_cob = struct.unpack("<I", self.io.get_data(0x1800, 1))[0]
-            if self.io.nmt.state == "OPERATIONAL" and not io_cob & 0x80000000 and _mapping(self.io, 0x1A00):
-                out.append((io_cob & 0x7FF, self._encode(self.io, 0x1A00)))
+            self._last_sync = time.monotonic()
+            out = self._period(now)
         for cob, payload in out:
             self.net.send_message(cob, payload)
+
+    def _free_run(self, now: float) -> None:
+        """The host is gone (its heartbeat timed out) and sends no SYNC: the drives keep their own clock
+        (a quick-stop ramp, an interpolation runs on), one motor period at a time, with nobody to answer."""
+        if self._last_sync is None or not any(d.hb_timed_out for d in self.drives):
+            return
+        while now - self._last_sync > 3 * MOTOR_DT:
+            self._period(now)
+            self._last_sync += MOTOR_DT
+
+    def _period(self, now: float) -> list[tuple[int, bytes]]:
+        """One motor period of every drive and of the twin; the TPDOs due (COB-ID, payload)."""
+        out = []
+        tw = self.twin
+        enc = tw.encoder_counts()
+        sp = tw.setpoint_counts.copy()
+        demand = np.zeros(5, np.int64)
+        for d in self.drives:
+            for n in (1, 2):
+                if d.latched[n] is not None and d.node.nmt.state == "OPERATIONAL":
+                    self._apply(d, n, d.latched[n])
+                d.latched[n] = None
+            demand[d.axis] = d.setpoint(d.commanded(), int(enc[d.axis]) - d.offset, MOTOR_DT)
+            sp[d.axis] = demand[d.axis] + d.offset
+        if self.io_latched is not None and self.io.nmt.state == "OPERATIONAL":
+            self._decode(self.io, 0x1600, self.io_latched)
+            if not self.pressure_stuck:
+                tw.pressure_cmd_pa.update(
+                    {
+                        ch: struct.unpack("<h", self.io.get_data(self.ao, self.sub[ch]))[0] / self.analog_per_kpa * KPA
+                        for ch in self.channels
+                    }
+                )
+        self.io_latched = None
+        tw.halted = False  # every drive controls its own setpoint (hold, ramp or follow)
+        tw.command(sp)
+        tw.step(MOTOR_DT)  # one SYNC period
+        enc = tw.encoder_counts()
+        for d in self.drives:
+            if tw.fault[d.axis] and d.state != "FAULT":
+                d.fault(EMCY_FOLLOWING_ERROR if tw.stuck[d.axis] else EMCY_DRIVE_FAULT)
+            err = int(sp[d.axis] - enc[d.axis])
+            if abs(err) > d.get(0x6065, "<I") and d.state in ("OPERATION ENABLED", "QUICK STOP ACTIVE"):
+                d.fault(EMCY_FOLLOWING_ERROR)
+            d.measured(int(enc[d.axis]) - d.offset, MOTOR_DT)
+            d.report_following_error(err)
+        offsets = np.array([d.offset for d in self.drives], np.int64)
+        states = tuple(d.state for d in self.drives)
+        self.history.append((self.sync_count, enc - offsets, states, demand))
+        for ch in self.channels:
+            self.io.data_store.setdefault(self.ai, {})[self.sub[ch]] = struct.pack(
+                "<h", round(tw.pressure_pa[ch] / KPA * self.analog_per_kpa)
+            )
+        for d in self.drives:
+            for n in (1, 2):
+                cob = d.tpdo_cob(self.sync_count, now, n)
+                if cob is not None and _mapping(d.node, 0x1A00 + n - 1):
+                    out.append((cob, self._encode(d.node, 0x1A00 + n - 1)))
+        io_cob = struct.unpack("<I", self.io.get_data(0x1800, 1))[0]
+        if self.io.nmt.state == "OPERATIONAL" and not io_cob & 0x80000000 and _mapping(self.io, 0x1A00):
+            out.append((io_cob & 0x7FF, self._encode(self.io, 0x1A00)))
+        return out
 
     # --------------------------------------------------------------- drills
     def inject(self, fault: str, axis: int = 1) -> None:
