@@ -2,6 +2,7 @@
 also when started as a background job of a script, which inherits SIGINT ignored."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -79,3 +80,29 @@ def test_batch_and_bench_stop_their_workers_and_say_how_far_they_got(command, si
     d = json.loads(out)
     assert d["exit_code"] == 130 and d["error"].startswith(f"interrupted ({sig.name}")
     assert "Traceback" not in err and len(err.strip().splitlines()) <= 1 + err.count("CasADi")
+
+
+def test_cache_fill_stops_while_it_builds(tmp_path):
+    """The CasADi build (which holds the interpreter in C++) runs in a child process group that the
+    command kills at once."""
+    env = dict(os.environ, VINE_PLAN_CACHE_DIR=str(tmp_path / "cache"))
+    proc = _background([*VP, "cache", "fill", "--json"], env=env)
+    time.sleep(4.0)  # into the build
+    assert proc.poll() is None, "cache fill ended before the signal: the test would prove nothing"
+    took, out, _err = _stop(proc, signal.SIGTERM)
+    assert took < WITHIN_S, f"{took:.2f} s"
+    assert proc.returncode == 130 and json.loads(out)["error"] == "interrupted (SIGTERM)"
+    time.sleep(0.5)
+    assert not _with_env(env["VINE_PLAN_CACHE_DIR"]), "build processes (child, compilers) left running"
+
+
+def _with_env(value: str) -> list[int]:
+    """Processes whose environment holds ``value``."""
+    out = []
+    for d in Path("/proc").iterdir():
+        try:
+            if d.name.isdigit() and value.encode() in (d / "environ").read_bytes():
+                out.append(int(d.name))
+        except OSError:
+            continue
+    return out
