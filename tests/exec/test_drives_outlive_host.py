@@ -271,3 +271,25 @@ def test_counts_the_plan_cannot_explain_are_refused(robot, grasp_plan, tmp_path)
     off[2] = counts[k:, 2].max() + round(tol)  # beyond anything the plan does on w2 from there
     with pytest.raises(InvalidInputError, match=r"drive w2 reports .* outside what the plan explains"):
         resume_from_drives(robot, grasp_plan, state, off)
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--channel", "239.74.163.2:80"], "port 80 must be from 1024 to 65535"),
+        (["--channel", "not-an-address"], "cannot open CAN interface 'udp_multicast' channel 'not-an-address'"),
+        (["--duration", "-1"], "--duration -1.0: must be a positive number of seconds"),
+        (["--drift-scale", "nan"], "'nan' is not a finite number"),
+    ],
+)
+def test_sim_drives_refuses_bad_input_in_one_line(grow_plan, args, says):
+    r = subprocess.run([*VP, "sim-drives", str(grow_plan), *args], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and says in r.stderr, r.stderr
+
+
+def test_sim_drives_serves_for_its_duration_and_reports(grow_plan, tmp_path):
+    cmd = [*VP, "sim-drives", str(grow_plan), "--channel", f"239.74.163.2:{_port()}", "--duration", "0.5", "--json"]
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["stopped_by"] == "duration" and d["syncs"] == 0 and set(d["states"].values()) == {"SWITCH ON DISABLED"}

@@ -410,6 +410,7 @@ def run(args) -> Result:
 
 def sim_drives(args) -> Result:
     """Simulated drives on the bus until SIGINT/SIGTERM (or ``--duration``); SIGHUP power-cycles them."""
+    import logging
     import signal
     import threading
     import time
@@ -421,6 +422,7 @@ def sim_drives(args) -> Result:
 
     robot = _robot(args)
     plan = load_plan(args.plan, robot)
+    logging.getLogger("can").addHandler(logging.NullHandler())  # a failed open is reported below, in one line
     if args.duration is not None and args.duration <= 0:
         raise InvalidInputError(f"--duration {args.duration!r}: must be a positive number of seconds")
     if not 0.0 <= args.drift_scale <= 10.0:

@@ -192,7 +192,8 @@ class CanopenBackend(Backend):
                 return self._counts.copy()
         import logging
 
-        logging.getLogger("canopen").addHandler(logging.NullHandler())  # its warnings are ours to report, in one line
+        for name in ("canopen", "can"):  # their warnings are ours to report, in one line
+            logging.getLogger(name).addHandler(logging.NullHandler())
         net = canopen.Network()
         try:
             net.connect(**bus_config(self.interface, self.channel, self.bitrate))
