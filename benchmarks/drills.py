@@ -7,7 +7,11 @@ For each backend (``sim --fast``, ``canopen --simulate-drives`` in real time) an
 the drives' final counts. Then stop, resume, stop, resume on the twin without drift: the
 plan must finish once, with the final tip error of an uninterrupted run.
 
-    python benchmarks/drills.py [--times 1.0 3.0] [--backends sim canopen]
+    python benchmarks/drills.py [--times 1.0 3.0] [--backends sim canopen] [--faults F ...]
+                                [--plain N] [--busy K] [--no-resume]
+
+``--plain N`` runs the plan N times uninterrupted first (each must succeed); ``--busy K`` keeps K
+spinning processes beside everything (the loaded machine of issue 25).
 """
 
 from __future__ import annotations
@@ -108,25 +112,58 @@ def stop_resume(plan: Path, work: Path) -> str:
     return ""
 
 
+def plain(plan: Path, backend: str, i: int, work: Path) -> str:
+    """'' when an uninterrupted run succeeds with a confirmed standstill, else why not."""
+    cmd = [*CLI, "run", str(plan), *BACKEND[backend], "--state", str(work / f"plain_{backend}_{i}.json"), "--json"]
+    if backend == "canopen":
+        cmd += ["--channel", f"plain_{i}_{time.monotonic_ns()}"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    try:
+        s = json.loads(r.stdout)
+    except json.JSONDecodeError:
+        return f"no JSON on stdout: {r.stderr.strip()[:160]}"
+    return "" if s.get("succeeded") else f"status {s.get('status')} ({s.get('reason')})"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--times", type=float, nargs="+", default=[1.0, 3.0])
     ap.add_argument("--backends", nargs="+", default=["sim", "canopen"], choices=sorted(BACKEND))
+    ap.add_argument("--faults", nargs="+", default=[*FAULTS, "SIGTERM"], choices=[*FAULTS, "SIGTERM"])
+    ap.add_argument("--plain", type=int, default=0, help="uninterrupted runs per backend first (must succeed)")
+    ap.add_argument("--busy", type=int, default=0, help="busy processes (a spinning loop each) beside the drills")
+    ap.add_argument("--no-resume", action="store_true", help="skip the stop/resume chain on the twin")
     a = ap.parse_args()
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(a.busy)]
+    try:
+        return _drills(a)
+    finally:
+        for p in busy:
+            p.kill()
+
+
+def _drills(a) -> int:
     work = Path(tempfile.mkdtemp(prefix="vine_drills_"))
     plan = work / "plan.json"
     subprocess.run([*CLI, "grasp", str(ROOT / "problems/grasp/strawberry.toml"), "-o", str(plan)], check=True,
                    capture_output=True)  # fmt: skip
     bad = 0
+    if a.busy:
+        print(f"beside {a.busy} busy processes", flush=True)
     for backend in a.backends:
-        for fault in (*FAULTS, "SIGTERM"):
+        for i in range(a.plain):
+            why = plain(plan, backend, i, work)
+            bad += bool(why)
+            print(f"{backend:<8}{'plain run':<16}{i + 1:>6d}    {'ok' if not why else 'FAIL: ' + why}", flush=True)
+        for fault in a.faults:
             for at in a.times if fault != "pressure-stuck" else (1.0, 11.6):  # pressures change from 11.5 s
                 why = drill(plan, backend, fault, at, work)
                 bad += bool(why)
                 print(f"{backend:<8}{fault:<16}{at:>6.1f} s  {'ok' if not why else 'FAIL: ' + why}", flush=True)
-    why = stop_resume(plan, work)
-    bad += bool(why)
-    print(f"stop/resume/stop/resume on the twin: {'ok' if not why else 'FAIL: ' + why}")
+    if not a.no_resume:
+        why = stop_resume(plan, work)
+        bad += bool(why)
+        print(f"stop/resume/stop/resume on the twin: {'ok' if not why else 'FAIL: ' + why}")
     return 1 if bad else 0
 
 

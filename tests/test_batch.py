@@ -37,6 +37,20 @@ def test_results_are_identical_on_one_or_two_workers_and_on_ray():
     assert ray_rows == one
 
 
+@pytest.mark.xdist_group("ray")
+def test_a_local_ray_clusters_workers_run_at_the_drivers_priority():
+    """Ray nices its workers to 15 by default: beside other work on the machine they barely run while
+    the driver waits. The cluster vine_plan starts runs them at niceness 0, as the local pool's."""
+    if os.environ.get("VINE_PLAN_REQUIRE_RAY") != "1":
+        pytest.importorskip("ray")
+
+    def niceness(path, robot_file):  # a closure: Ray ships it by value
+        return {"problem": str(path), "nice": os.nice(0)}
+
+    rows = run_batch(FILES[:2], "ray", workers=2, fn=niceness)
+    assert [r["nice"] for r in rows] == [os.nice(0)] * 2
+
+
 def test_cli_batch_json_and_csv(tmp_path, capsys):
     """`batch --json` reports results and throughput; --csv writes the table."""
     csv = tmp_path / "r.csv"

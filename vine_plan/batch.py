@@ -156,7 +156,9 @@ def run_batch(
             raise InvalidInputError("--engine ray needs Ray: pip install 'vine-plan[ray]'") from e
         started = not ray.is_initialized()
         if started:
-            kw = {"address": address} if address else {"num_cpus": workers}
+            # a local cluster's workers at the driver's priority, as the local pool's: Ray nices them to 15,
+            # and beside other work on the machine they then barely run while the driver waits for them
+            kw = {"address": address} if address else {"num_cpus": workers, "_system_config": {"worker_niceness": 0}}
             try:
                 ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **kw)
             except Exception as e:  # Ray raises ConnectionError, RuntimeError, ValueError for a bad address
