@@ -177,6 +177,14 @@ def test_udp_multicast_channels_name_a_port():
         bus_config("udp_multicast", "239.74.163.2:80", 10**6)
 
 
+def test_drives_on_python_cans_own_bus_get_the_simulators_allowance(robot):
+    """udp_multicast is python-can's bus between processes of this host: drives there share its CPUs
+    (their scheduling noise is the host's), as in-process simulated drives do; a real bus does not."""
+    base, extra = CanopenBackend.feedback_jitter_s, CanopenBackend.simulator_jitter_s
+    assert CanopenBackend(robot, "udp_multicast", "239.74.163.2:43200").feedback_jitter_s == base + extra
+    assert CanopenBackend(robot, "socketcan", "can0").feedback_jitter_s == base
+
+
 # ---------------------------------------------------------------------- in process, one virtual bus
 def _drives(robot, plan, channel):
     start, pressures = plan_start(plan)

@@ -95,8 +95,9 @@ class CanopenBackend(Backend):
     feedback_delay_ticks = 2  # applied at the next SYNC, reported by TPDO at the one after
     feedback_jitter_s = 0.3  # SYNC, TPDO and the loop run on separate threads; VM stalls of 150 ms were seen
     simulator_jitter_s = 0.3
-    """Added to the jitter while simulated drives share this process (drills and tests): under load
-    their SYNC, TPDO and heartbeat threads starve with the loop, a noise real drives do not have."""
+    """Added to the jitter while simulated drives share this process or this host (drills and tests; a
+    ``udp_multicast`` bus is python-can's own, between processes on the host): under load their SYNC,
+    TPDO and heartbeat threads starve with the loop, a noise real drives do not have."""
     following_error_window_mm = 3.0
     """The drives' own following-error window 0x6065 [mm] (a backstop behind the executor's check)."""
     consumer_heartbeat_factor = 3
@@ -150,7 +151,7 @@ class CanopenBackend(Backend):
         self.sub = dict(spec.pressure_subindex)
         self.ao, self.ai = spec.analog_output_index, spec.analog_input_index
         self.simulated = simulated
-        if simulated is not None:
+        if simulated is not None or interface == "udp_multicast":  # python-can's own bus: nodes on this host
             self.feedback_jitter_s = type(self).feedback_jitter_s + self.simulator_jitter_s
         self.channels = list(robot.pressure)
         self._lock = threading.Lock()
