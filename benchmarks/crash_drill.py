@@ -28,33 +28,21 @@ from pathlib import Path
 
 import numpy as np
 
+from vine_plan.exec.telemetry import run_time_s
+
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "vine_plan.cli"]
-
-
-def ticks(log: Path) -> float:
-    """The run time of the last tick the log holds [s]."""
-    t = 0.0
-    if log.exists():
-        for line in log.read_text().splitlines():
-            try:
-                r = json.loads(line)
-            except json.JSONDecodeError:  # the line being written
-                continue
-            if r.get("type") == "tick":
-                t = float(r["t"])
-    return t
 
 
 def kill_at(cmd: list[str], log: Path, at_s: float) -> float:
     """Start ``cmd``, SIGKILL it once its log reached run time ``at_s``; the run time it reached."""
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     end = time.monotonic() + 120
-    while ticks(log) < at_s and p.poll() is None and time.monotonic() < end:
+    while run_time_s(log) < at_s and p.poll() is None and time.monotonic() < end:
         time.sleep(0.01)
     p.send_signal(signal.SIGKILL)
     p.wait()
-    return ticks(log)
+    return run_time_s(log)
 
 
 class SimDrives:

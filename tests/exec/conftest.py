@@ -17,3 +17,13 @@ def short_plan(robot):
 
 def plan_start(plan):
     return plan.start.state, dict(plan.start_pressure_pa)
+
+
+@pytest.fixture(scope="session")
+def grow_plan_file(robot, tmp_path_factory):
+    """Grow 120 mm (about 4 s), then steer, as a file: a kill at 1-2 s falls in the first segment, mid-motion."""
+    h = TipState.home(robot)
+    b = PlanBuilder(robot, h)
+    b.move("move", TipState(h.tip_m + np.array([0.0, 0.0, 0.12]), 0.0))
+    b.move("move", TipState(h.tip_m + np.array([0.02, 0.0, 0.12]), 0.0))
+    return b.build("task").save(tmp_path_factory.mktemp("grow") / "plan.json")

@@ -9,48 +9,22 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from vine_plan.exec.state import STATE_PERIOD_S, load_state
-from vine_plan.models.kinematics import TipState
-from vine_plan.planning.builder import PlanBuilder
+from vine_plan.exec.telemetry import run_time_s
 
 ROOT = Path(__file__).resolve().parents[2]
 VP = [sys.executable, "-m", "vine_plan.cli"]
 
 
-@pytest.fixture(scope="module")
-def long_first_segment(robot, tmp_path_factory):
-    """Grow 120 mm (about 4 s), then steer: a kill at 1-2 s falls in the first segment."""
-    h = TipState.home(robot)
-    b = PlanBuilder(robot, h)
-    b.move("move", TipState(h.tip_m + np.array([0.0, 0.0, 0.12]), 0.0))
-    b.move("move", TipState(h.tip_m + np.array([0.02, 0.0, 0.12]), 0.0))
-    return b.build("task").save(tmp_path_factory.mktemp("crash") / "plan.json")
-
-
-def _ticks(log: Path) -> float:
-    if not log.exists():
-        return 0.0
-    t = 0.0
-    for line in log.read_text().splitlines():
-        try:
-            r = json.loads(line)
-        except json.JSONDecodeError:  # the line being written
-            continue
-        if r.get("type") == "tick":
-            t = float(r["t"])
-    return t
-
-
 @pytest.mark.parametrize("kill_at_s", [0.0, 1.3])
-def test_a_kill_in_the_first_segment_is_resumed_without_confirm_home(robot, long_first_segment, tmp_path, kill_at_s):
+def test_a_kill_in_the_first_segment_is_resumed_without_confirm_home(robot, grow_plan_file, tmp_path, kill_at_s):
     state, log = tmp_path / "state.json", tmp_path / "run.jsonl"
-    proc = subprocess.Popen([*VP, "run", str(long_first_segment), "--state", str(state), "--log", str(log)], cwd=ROOT)
+    proc = subprocess.Popen([*VP, "run", str(grow_plan_file), "--state", str(state), "--log", str(log)], cwd=ROOT)
     try:
         end = time.monotonic() + 60
-        while (_ticks(log) < kill_at_s or (kill_at_s == 0.0 and not state.exists())) and time.monotonic() < end:
+        while (run_time_s(log) < kill_at_s or (kill_at_s == 0.0 and not state.exists())) and time.monotonic() < end:
             time.sleep(0.02)
         time.sleep(STATE_PERIOD_S + 0.1)  # a periodic write is due
     finally:
@@ -59,7 +33,7 @@ def test_a_kill_in_the_first_segment_is_resumed_without_confirm_home(robot, long
     st = load_state(state, robot)
     assert st is not None and st["status"] == "running" and st["completed_segments"] == 0
     done = subprocess.run(
-        [*VP, "run", str(long_first_segment), "--state", str(state), "--resume", "--fast", "--json"],
+        [*VP, "run", str(grow_plan_file), "--state", str(state), "--resume", "--fast", "--json"],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -70,7 +44,7 @@ def test_a_kill_in_the_first_segment_is_resumed_without_confirm_home(robot, long
     assert out["succeeded"] and load_state(state, robot)["status"] == "succeeded"
     # the twin's truth was saved with the counts: the killed run ends where an uninterrupted one does
     clean = subprocess.run(
-        [*VP, "run", str(long_first_segment), "--fast", "--json"], cwd=ROOT, capture_output=True, text=True, timeout=120
+        [*VP, "run", str(grow_plan_file), "--fast", "--json"], cwd=ROOT, capture_output=True, text=True, timeout=120
     )
     assert abs(out["final_tip_error_mm"] - json.loads(clean.stdout)["final_tip_error_mm"]) < 0.5
 

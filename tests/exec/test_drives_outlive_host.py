@@ -29,25 +29,14 @@ from vine_plan.exec.result import Drill
 from vine_plan.exec.resume import RESUME_TOLERANCE_MM, plan_id, resume_from_drives
 from vine_plan.exec.sim.bus import SimulatedDrives
 from vine_plan.exec.state import STATE_PERIOD_S, load_state, save_state, state_at, state_counts
+from vine_plan.exec.telemetry import run_time_s
 from vine_plan.exec.twin import DriftModel, TwinConfig
-from vine_plan.models.kinematics import TipState
-from vine_plan.planning.builder import PlanBuilder
 from vine_plan.planning.timing import MOTOR_DT
 from vine_plan.robot.spec import AXES
 from vine_plan.units import MM
 
 ROOT = Path(__file__).resolve().parents[2]
 VP = [sys.executable, "-m", "vine_plan.cli"]
-
-
-@pytest.fixture(scope="module")
-def grow_plan(robot, tmp_path_factory):
-    """Grow 120 mm (about 4 s), then steer: a kill at 1.5 s falls in the first segment, in mid-motion."""
-    h = TipState.home(robot)
-    b = PlanBuilder(robot, h)
-    b.move("move", TipState(h.tip_m + np.array([0.0, 0.0, 0.12]), 0.0))
-    b.move("move", TipState(h.tip_m + np.array([0.02, 0.0, 0.12]), 0.0))
-    return b.build("task").save(tmp_path_factory.mktemp("outlive") / "plan.json")
 
 
 def _port() -> int:
@@ -96,24 +85,11 @@ def _tip_error_mm(robot, plan_path: Path, status: dict) -> float:
     return float(np.linalg.norm(np.array(status["true_tip_mm"]) * MM - end)) / MM
 
 
-def _ticks(log: Path) -> float:
-    t = 0.0
-    if log.exists():
-        for line in log.read_text().splitlines():
-            try:
-                r = json.loads(line)
-            except json.JSONDecodeError:  # the line being written
-                continue
-            if r.get("type") == "tick":
-                t = float(r["t"])
-    return t
-
-
 def _kill_mid_motion(drives: Drives, plan: Path, state: Path, log: Path, at_s: float) -> None:
     proc = subprocess.Popen(drives.host(plan, "--confirm-home", "--state", str(state), "--log", str(log)), cwd=ROOT)
     try:
         end = time.monotonic() + 60
-        while _ticks(log) < at_s and time.monotonic() < end and proc.poll() is None:
+        while run_time_s(log) < at_s and time.monotonic() < end and proc.poll() is None:
             time.sleep(0.02)
         time.sleep(STATE_PERIOD_S + 0.05)
     finally:
@@ -121,24 +97,26 @@ def _kill_mid_motion(drives: Drives, plan: Path, state: Path, log: Path, at_s: f
         proc.wait(timeout=10)
 
 
-def test_a_host_killed_mid_motion_is_resumed_from_the_drives_own_counts(robot, grow_plan, tmp_path):
-    clean = Drives(grow_plan, tmp_path)
+def test_a_host_killed_mid_motion_is_resumed_from_the_drives_own_counts(robot, grow_plan_file, tmp_path):
+    clean = Drives(grow_plan_file, tmp_path)
     try:
-        r = subprocess.run(clean.host(grow_plan, "--confirm-home", "--json"), cwd=ROOT, capture_output=True, text=True)
+        r = subprocess.run(
+            clean.host(grow_plan_file, "--confirm-home", "--json"), cwd=ROOT, capture_output=True, text=True
+        )
         assert r.returncode == 0, r.stderr
     finally:
-        uninterrupted = _tip_error_mm(robot, grow_plan, clean.stop())
-    drives = Drives(grow_plan, tmp_path)
+        uninterrupted = _tip_error_mm(robot, grow_plan_file, clean.stop())
+    drives = Drives(grow_plan_file, tmp_path)
     state, log = tmp_path / "state.json", tmp_path / "run.jsonl"
     try:
-        _kill_mid_motion(drives, grow_plan, state, log, 1.5)
+        _kill_mid_motion(drives, grow_plan_file, state, log, 1.5)
         saved = load_state(state, robot)
         assert saved["status"] == "running" and "homing" in saved
         left = drives.status({"QUICK STOP ACTIVE"})
         assert set(left["states"].values()) == {"QUICK STOP ACTIVE"}  # the host's heartbeat was lost
         moved = np.abs(np.array([left["counts"][a] for a in AXES]) - state_counts(saved)) / robot.counts_per_m / MM
         assert moved.max() > 1.0, "the drives stood where the state file says: the test would prove nothing"
-        r = subprocess.run(drives.host(grow_plan, "--state", str(state), "--resume", "--json"),
+        r = subprocess.run(drives.host(grow_plan_file, "--state", str(state), "--resume", "--json"),
                            cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
         assert r.returncode == 0, r.stdout[-2000:] + r.stderr
         out = json.loads(r.stdout)
@@ -146,18 +124,18 @@ def test_a_host_killed_mid_motion_is_resumed_from_the_drives_own_counts(robot, g
     finally:
         truth = drives.stop()
     # the drives' counts were the robot's: the interrupted run ends where the uninterrupted one does
-    assert abs(_tip_error_mm(robot, grow_plan, truth) - uninterrupted) < 0.5
+    assert abs(_tip_error_mm(robot, grow_plan_file, truth) - uninterrupted) < 0.5
 
 
-def test_drives_power_cycled_while_the_host_was_away_are_refused_in_one_line(robot, grow_plan, tmp_path):
-    drives = Drives(grow_plan, tmp_path)
+def test_drives_power_cycled_while_the_host_was_away_are_refused_in_one_line(robot, grow_plan_file, tmp_path):
+    drives = Drives(grow_plan_file, tmp_path)
     state, log = tmp_path / "state.json", tmp_path / "run.jsonl"
     try:
-        _kill_mid_motion(drives, grow_plan, state, log, 1.5)
+        _kill_mid_motion(drives, grow_plan_file, state, log, 1.5)
         drives.proc.send_signal(signal.SIGHUP)  # a power cut and back
         st = drives.status({"SWITCH ON DISABLED"})
         assert set(st["counts"].values()) == {0} and set(st["states"].values()) == {"SWITCH ON DISABLED"}
-        r = subprocess.run(drives.host(grow_plan, "--state", str(state), "--resume"),
+        r = subprocess.run(drives.host(grow_plan_file, "--state", str(state), "--resume"),
                            cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
     finally:
         drives.stop()
@@ -290,13 +268,22 @@ def test_counts_the_plan_cannot_explain_are_refused(robot, grasp_plan, tmp_path)
         (["--drift-scale", "nan"], "'nan' is not a finite number"),
     ],
 )
-def test_sim_drives_refuses_bad_input_in_one_line(grow_plan, args, says):
-    r = subprocess.run([*VP, "sim-drives", str(grow_plan), *args], cwd=ROOT, capture_output=True, text=True)
+def test_sim_drives_refuses_bad_input_in_one_line(grow_plan_file, args, says):
+    r = subprocess.run([*VP, "sim-drives", str(grow_plan_file), *args], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and says in r.stderr, r.stderr
 
 
-def test_sim_drives_serves_for_its_duration_and_reports(grow_plan, tmp_path):
-    cmd = [*VP, "sim-drives", str(grow_plan), "--channel", f"239.74.163.2:{_port()}", "--duration", "0.5", "--json"]
+def test_sim_drives_serves_for_its_duration_and_reports(grow_plan_file, tmp_path):
+    cmd = [
+        *VP,
+        "sim-drives",
+        str(grow_plan_file),
+        "--channel",
+        f"239.74.163.2:{_port()}",
+        "--duration",
+        "0.5",
+        "--json",
+    ]
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)

@@ -99,3 +99,13 @@ def test_a_record_that_is_not_json_leaves_no_partial_line(tmp_path):
     log.write(RECORDS[1])
     log.close()
     assert read_log(p) == RECORDS[:2]
+
+
+def test_run_time_is_read_from_a_log_being_written(tmp_path):
+    """run_time_s follows a live run: the last complete tick counts, a half-written line does not."""
+    from vine_plan.exec.telemetry import run_time_s
+
+    log = tmp_path / "run.jsonl"
+    assert run_time_s(log) == 0.0
+    log.write_text('{"type":"event","event":"start"}\n{"type":"tick","t":0.01}\n{"type":"tick","t":0.02}\n{"type":"ti')
+    assert run_time_s(log) == 0.02

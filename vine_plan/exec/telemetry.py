@@ -127,3 +127,22 @@ def events_of(records: list[dict]) -> list[tuple[float, str]]:
         (float(r["t_s"]), f"end: {r.get('status', '')}") for r in records if r.get("type") == "summary" and "t_s" in r
     ]
     return out
+
+
+def run_time_s(path: str | Path) -> float:
+    """How far a run got: the time of the last tick its log holds [s], 0 when it has none yet.
+
+    Read while the run writes: a last line being written is skipped, not refused (drills and
+    tests follow a live run by this)."""
+    t = 0.0
+    p = Path(path)
+    if not p.exists():
+        return t
+    for line in p.read_text().splitlines():
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(r, dict) and r.get("type") == "tick":
+            t = float(r["t"])
+    return t
