@@ -94,6 +94,7 @@ def test_cache_fill_stops_while_it_builds(tmp_path):
     assert proc.returncode == 130 and json.loads(out)["error"] == "interrupted (SIGTERM)"
     time.sleep(0.5)
     assert not _with_env(env["VINE_PLAN_CACHE_DIR"]), "build processes (child, compilers) left running"
+    assert not list((tmp_path / "cache").rglob(".compile-*")), "the build's work directories were left"
 
 
 def _with_env(value: str) -> list[int]:

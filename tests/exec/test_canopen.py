@@ -114,6 +114,10 @@ def test_faults_on_canopen_end_in_their_status(robot, short_plan, fault, status,
         ticks = [r for r in recs if r["type"] == "tick"]
         stop = next(r for r in recs if r.get("event") == "quick_stop")
         assert stop["tick"] == ticks[-1]["k"] and recs[-1]["type"] == "summary"
+        # the log names every limit the run is held to: the drives' own cap, and the host's later view
+        tol = recs[0]
+        assert tol["event"] == "tolerances" and tol["drive_cap_mm"] == ExecConfig().following_cap_mm
+        assert all(h > f for h, f in zip(tol["host_view_mm"], tol["following_mm"], strict=True))
     finally:
         be.close()
 

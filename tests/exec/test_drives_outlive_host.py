@@ -137,11 +137,16 @@ def test_drives_power_cycled_while_the_host_was_away_are_refused_in_one_line(rob
         assert set(st["counts"].values()) == {0} and set(st["states"].values()) == {"SWITCH ON DISABLED"}
         r = subprocess.run(drives.host(grow_plan_file, "--state", str(state), "--resume"),
                            cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
+        # a refused bring-up wrote nothing: asked again (and with --confirm-home), the same refusal
+        again = subprocess.run(drives.host(grow_plan_file, "--state", str(state), "--resume", "--confirm-home"),
+                               cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
     finally:
         drives.stop()
+    assert again.returncode == r.returncode and again.stderr == r.stderr
     assert r.returncode != 0 and "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "lost their home position" in lines[0] and "--confirm-home" in lines[0], r.stderr
+    assert len(lines) == 1 and "no longer hold the home" in lines[0] and "--confirm-home" in lines[0], r.stderr
+    assert "consumer heartbeat 0x1016:1 = 0x00000000" in lines[0]  # what the drive holds instead, named
 
 
 def test_udp_multicast_channels_name_a_port():
@@ -161,6 +166,8 @@ def test_drives_on_python_cans_own_bus_get_the_simulators_allowance(robot):
     base, extra = CanopenBackend.feedback_jitter_s, CanopenBackend.simulator_jitter_s
     assert CanopenBackend(robot, "udp_multicast", "239.74.163.2:43200").feedback_jitter_s == base + extra
     assert CanopenBackend(robot, "socketcan", "can0").feedback_jitter_s == base
+    assert CanopenBackend(robot, "udp_multicast", "239.74.163.2:43200").sdo_timeout_s == 0.3 + extra
+    assert CanopenBackend(robot, "socketcan", "can0").sdo_timeout_s == 0.3
 
 
 # ---------------------------------------------------------------------- in process, one virtual bus

@@ -42,7 +42,15 @@ def cache_fill(args) -> Result:
             f"cache fill: {cache.root()}: cannot be written (VINE_PLAN_CACHE_DIR or the user's cache)"
         )
     t0 = time.perf_counter()
-    built = _in_child(warm_up, robot, compile_c=not args.no_compile)
+    work_dirs = set(cache.root().glob(".compile-*"))
+    try:
+        built = _in_child(warm_up, robot, compile_c=not args.no_compile)
+    except BaseException:  # the killed build could not remove its work directories: this process does
+        import shutil
+
+        for d in set(cache.root().glob(".compile-*")) - work_dirs:
+            shutil.rmtree(d, ignore_errors=True)
+        raise
     missing = [name for name in built if cache.get("nlp", nlp_cache_key(*name.split("/")), robot.hash) is None]
     if missing:
         raise InvalidInputError(f"cache fill: {cache.root()}: the solvers of {', '.join(missing)} could not be written")

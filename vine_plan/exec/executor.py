@@ -250,7 +250,7 @@ class Executor:
         watch = Watch(robot, be, cfg, plan, counts[0], 0.0, fb0.pressures_pa)
         self._save(plan, pr.seg, fb0.counts, "running", 0.0)  # from the first tick: a crash leaves a state
         next_save = time.monotonic() + STATE_PERIOD_S  # wall time: a crash is a wall-clock event
-        tol = {"following_mm": np.round(watch.following.tol_m / MM, 4).tolist(), "goal_mm": cfg.goal_tolerance_mm}
+        tol = watch.tolerances(fb0, cfg.goal_tolerance_mm)
         self.log.write({"type": "event", "event": "tolerances", "t_s": 0.0, **tol})  # for `log plot`
         extra = pr.extra  # inserted correction setpoints
         pending_truth = False

@@ -161,16 +161,26 @@ def retime_rest(robot: RobotSpec, plan: Plan, tick: int, measured_counts) -> Pla
     here = counts_to_travel(robot, m)
     motion = time_motion(robot, plan.motor_travel_m[end_k] - here)  # to the planned travel, unrounded
     bridge_travel = here + motion.position_m
+    # pressures: the segment's own ramp from the interrupted tick on (an inflation or a release goes on
+    # where it stopped, for as long as it had left), then its targets held; the motion waits for it
+    last_p = len(plan.pressure_pa) - 1
+    pk_now, pk_end = min(max(tick, 0) // 2, last_p), min(end_k // 2, last_p)
+    ramp = plan.pressure_pa[pk_now : pk_end + 1]
+    if np.ptp(ramp, axis=0).max(initial=0.0) > 0.0:
+        hold = max(0, 2 * len(ramp) - 1 - len(bridge_travel))
+        bridge_travel = np.vstack([bridge_travel, np.tile(bridge_travel[-1], (hold, 1))])
+    else:
+        ramp = ramp[-1:]
     bridge = travel_to_counts(robot, bridge_travel)
     bridge[-1] = target
     motor = np.vstack([bridge, plan.motor_counts[end_k + 1 :]])
     travel = np.vstack([bridge_travel, plan.motor_travel_m[end_k + 1 :]])
     t = np.round(np.arange(len(motor)) * MOTOR_DT, 6)
-    # pressures: hold the segment's targets during the bridge, then the plan's remaining setpoints
-    pk_end = min(end_k // 2, len(plan.pressure_pa) - 1)
     n_bridge_p = math.ceil(len(bridge) / 2)
-    pk = np.vstack([np.tile(plan.pressure_pa[pk_end], (n_bridge_p, 1)), plan.pressure_pa[pk_end + 1 :]])
+    ramp = np.vstack([ramp, np.tile(ramp[-1], (max(0, n_bridge_p - len(ramp)), 1))])[:n_bridge_p]
+    pk = np.vstack([ramp, plan.pressure_pa[pk_end + 1 :]])
     pt = np.round(np.arange(len(pk)) * 2 * MOTOR_DT, 6)
+    start_pressure = {**plan.start_pressure_pa, **dict(zip(plan.pressure_channels, map(float, ramp[0]), strict=True))}
     shift = (end_k - (len(bridge) - 1)) * MOTOR_DT
     segs = []
     first = replace(
@@ -185,6 +195,7 @@ def retime_rest(robot: RobotSpec, plan: Plan, tick: int, measured_counts) -> Pla
     return replace(
         plan,
         start=replace(plan.start, counts=tuple(int(v) for v in m)),
+        start_pressure_pa=start_pressure,  # what the regulators were holding (a stop holds the pressures)
         segments=segs,
         motor_t_s=t,
         motor_counts=motor,

@@ -23,7 +23,7 @@ from vine_plan.models.kinematics import TipState, counts_to_travel
 from vine_plan.models.membrane import inventory, tool_offsets
 from vine_plan.robot.spec import AXES, RobotSpec
 from vine_plan.schema import Table, load_json
-from vine_plan.units import MM
+from vine_plan.units import KPA, MM
 
 STATE_SCHEMA = "vine_plan.state/1"
 STATUSES = ("running", *(s.value for s in RunStatus if s is not RunStatus.INVALID_PLAN))
@@ -95,6 +95,7 @@ def _twin_dict(snap: dict) -> dict:
         "slip_seed": snap["slip_seed"],
         "slip_sigma": snap["slip_sigma"],
         "rng": snap["rng"],
+        **({"pressure_kpa": {k: v / KPA for k, v in snap["pressure_pa"].items()}} if "pressure_pa" in snap else {}),
     }
 
 
@@ -124,6 +125,10 @@ def _read_twin(t: Table) -> dict:
         "slip_sigma": t.number("slip_sigma", "sqrt(m)", lo=0.0, hi=1.0),
         "rng": rng,
     }
+    if t.has("pressure_kpa"):
+        p = t.sub("pressure_kpa")
+        snap["pressure_pa"] = {ch: p.number(ch, "kPa", lo=-200.0, hi=1000.0) * KPA for ch in p.keys()}
+        p.finish()
     t.finish()
     return snap
 

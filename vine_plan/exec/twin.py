@@ -246,8 +246,8 @@ class TwinPhysics:
     # ---------------------------------------------------------------- truth kept across a resume
     def snapshot(self) -> dict:
         """The twin's truth (what no encoder sees), for the state file's ``twin`` section: where the
-        true travel is counted from, the motors, the membrane's true travel, the drawn biases and
-        the drift generator's state [m]."""
+        true travel is counted from, the motors, the membrane's true travel, the drawn biases, the
+        drift generator's state [m], and the regulators' true pressures [Pa]."""
         import json
 
         return {
@@ -260,6 +260,7 @@ class TwinPhysics:
             "slip_seed": self.slip.seed,
             "slip_sigma": self.slip.sigma,
             "rng": json.dumps(self.rng.bit_generator.state),
+            "pressure_pa": {ch: float(v) for ch, v in self.pressure_pa.items()},
         }
 
     def restore(self, snap: dict) -> None:
@@ -273,6 +274,9 @@ class TwinPhysics:
         self.moved_m = np.asarray(snap["moved_m"], float)
         self.slip = SlipPath(snap["slip_seed"], snap["slip_sigma"])
         self.rng.bit_generator.state = json.loads(snap["rng"])
+        for ch, v in snap.get("pressure_pa", {}).items():  # the regulators' true pressures (held through the stop)
+            if ch in self.pressure_pa:
+                self.pressure_pa[ch] = float(v)
         self.setpoint_counts = self.encoder_counts()
         self.tpdo_frozen = self.setpoint_counts.copy()
         self.velocity_m_s = np.zeros(5)

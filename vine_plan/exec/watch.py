@@ -137,6 +137,16 @@ class Watch:
         self.pressure = PressureWatch(robot, cfg, plan.pressure_channels, measured)
         self._extras_memory: dict = {}
 
+    def tolerances(self, fb, goal_mm: float) -> dict:
+        """What the run is checked against [mm], for the log: ``following_mm`` the path tolerance per axis.
+        Where the drives report their own following error (``fb``), that is checked against
+        ``drive_cap_mm``, and the host's own view (a feedback jitter late) against ``host_view_mm``."""
+        out = {"following_mm": np.round(self.following.tol_m / MM, 4).tolist(), "goal_mm": goal_mm}
+        if fb.drive_following_error is not None:
+            out["drive_cap_mm"] = round(self.drive_tol_m / MM, 4)
+            out["host_view_mm"] = np.round(self.gross_tol_m / MM, 4).tolist()
+        return out
+
     def sent(self, t: float, sp, pressures: dict | None) -> None:
         """What was sent at time ``t``."""
         self.following.sent(t, sp)

@@ -151,8 +151,11 @@ class CanopenBackend(Backend):
         self.sub = dict(spec.pressure_subindex)
         self.ao, self.ai = spec.analog_output_index, spec.analog_input_index
         self.simulated = simulated
+        self.sdo_timeout_s = 0.3
+        """How long an SDO answer may take [s] (canopen's default; an EPOS2 answers within milliseconds)."""
         if simulated is not None or interface == "udp_multicast":  # python-can's own bus: nodes on this host
             self.feedback_jitter_s = type(self).feedback_jitter_s + self.simulator_jitter_s
+            self.sdo_timeout_s += self.simulator_jitter_s  # their SDO server starves with the host under load
         self.channels = list(robot.pressure)
         self._lock = threading.Lock()
         self._counts = np.zeros(5, dtype=np.int64)
@@ -211,6 +214,7 @@ class CanopenBackend(Backend):
     def _bring_up(self, canopen) -> np.ndarray:
         for axis, nid in enumerate(self.node_ids):
             node = canopen.RemoteNode(nid, self.profile.object_dictionary(nid))
+            node.sdo.RESPONSE_TIMEOUT = self.sdo_timeout_s
             self.net.add_node(node)
             self.nodes.append(node)
             node.nmt.add_heartbeat_callback(self._on_heartbeat(axis))
@@ -218,16 +222,22 @@ class CanopenBackend(Backend):
         self.io = canopen.RemoteNode(
             self.io_node_id, io_od(self.io_node_id, tuple(self.sub.values()), self.ao, self.ai)
         )
+        self.io.sdo.RESPONSE_TIMEOUT = self.sdo_timeout_s
         self.net.add_node(self.io)
         self.io.nmt.add_heartbeat_callback(self._on_io_heartbeat)
         if HOST_NODE_ID in (*self.node_ids, self.io_node_id):
             raise ExecutionError(f"node ID {HOST_NODE_ID} is the host's heartbeat ID; give the drives other IDs")
         # the host's own heartbeat, supervised by every drive (0x1016) from here on
         self._host_hb = self.net.send_periodic(HEARTBEAT_COB + HOST_NODE_ID, bytes([0x05]), self.heartbeat_period_s)
-        counts, marks = [], []
-        for axis, node in enumerate(self.nodes):
+        marks = []
+        for axis, node in enumerate(self.nodes):  # nothing is written before the homing is decided
             node.nmt.state = "PRE-OPERATIONAL"
-            marks.append(setup.configure_safety(self, axis, node))
+            marks.append(setup.identify(self, axis, node))
+        self.counts_before_homing = [m.counts for m in marks]
+        reset = setup.decide_homing(self, marks)
+        counts = []
+        for axis, node in enumerate(self.nodes):
+            setup.configure_safety(self, axis, node)
             setup.select_mode(axis, node, self.mode)
             tpdo2 = self.stream.on_tpdo2(axis) if self.stream is not None else self._on_following_error(axis)
             self.profile.configure_mode(self, axis, node, self.mode, self._on_tpdo(axis), tpdo2)
@@ -242,14 +252,6 @@ class CanopenBackend(Backend):
         setup.map_pdo(self.io.rpdo[1], [(self.ao, self.sub[ch]) for ch in self.channels], 1)
         setup.map_pdo(self.io.tpdo[1], [(self.ai, self.sub[ch]) for ch in self.channels], 1, self._on_io_tpdo)
         self._counts = np.array(counts, dtype=np.int64)
-        self.counts_before_homing = [int(c) for c in counts]
-        reset = setup.check_left_states(self, marks)
-        if setup.kept_home(self, marks, self.homing.reference):  # powered since: their counts are the robot's
-            self.kept_home, self.home_counts = True, None
-            self.home_reference = np.asarray(self.homing.reference, dtype=np.int64)
-        elif self.home_counts is not None and self.home_from_state:
-            before, standstill = self.counts_before_homing, self.homing.at_standstill
-            setup.check_before_homing(self.robot, before, self.home_counts, standstill)
         if self.simulated is not None:
             self.simulated.true_state  # noqa: B018 - build the twin's FK Jacobian before streaming
         # a consumer supervises from the first heartbeat it receives: let every drive see one

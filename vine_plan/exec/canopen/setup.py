@@ -73,11 +73,8 @@ def select_mode(axis: int, node, mode: int) -> None:
         raise ExecutionError(f"{drive_name(axis, node)} reports mode {got} on 0x6061, not the mode {mode} selected")
 
 
-def configure_safety(be, axis: int, node) -> tuple[int, int, int]:
-    """Identity check, then heartbeat supervision, stop reactions and the following-error window.
-    Returns what the drive held before (:func:`drive_marks`)."""
-    be.identity.append(be.profile.check_identity(axis, node))
-    marks = drive_marks(be, node)  # before this host writes over the last one's
+def configure_safety(be, axis: int, node) -> None:
+    """Heartbeat supervision, stop reactions and the following-error window (after :func:`identify`)."""
     checked(axis, node, 0x1016, 1, consumer_heartbeat(be))
     checked(axis, node, 0x6007, 0, be.abort_connection_option)
     checked(axis, node, 0x605A, 0, be.quick_stop_option)
@@ -85,7 +82,6 @@ def configure_safety(be, axis: int, node) -> tuple[int, int, int]:
     window = round(be.following_error_window_mm * MM * be.robot.counts_per_m[axis])
     checked(axis, node, 0x6065, 0, window)
     node.sdo[0x1017].raw = be.heartbeat_ms
-    return marks
 
 
 @dataclass(frozen=True)
@@ -108,29 +104,66 @@ def consumer_heartbeat(be) -> int:
     return (HOST_NODE_ID << 16) | (be.consumer_heartbeat_factor * be.heartbeat_ms)
 
 
-def drive_marks(be, node) -> tuple[int, int, int]:
-    """What a drive still holds from the last host, read before this one writes anything: its
-    consumer heartbeat 0x1016:1, its home position object (the profile's) and its statusword."""
-    return int(node.sdo[0x1016][1].raw), int(node.sdo[be.profile.home_position_index].raw), int(node.sdo[0x6041].raw)
+@dataclass(frozen=True)
+class Marks:
+    """What a drive still holds from the last host, read before this one writes anything."""
+
+    consumer: int
+    """Its consumer heartbeat 0x1016:1."""
+    home: int
+    """Its home position object (the profile's: EPOS2 0x2081, CiA 402 0x607C)."""
+    statusword: int
+    counts: int
+    """Its position actual 0x6064."""
 
 
-def kept_home(be, marks, reference) -> bool:
-    """Every drive still holds this host's heartbeat supervision and the home position it was homed
-    to (``reference``, from the state file): powered since that homing, so its counts are the robot's.
-    A power cycle resets both objects to their defaults."""
+def identify(be, axis: int, node) -> Marks:
+    """The identity check (0x1018), then what the drive kept (:class:`Marks`); nothing is written."""
+    be.identity.append(be.profile.check_identity(axis, node))
+    sdo = node.sdo
+    home = int(sdo[be.profile.home_position_index].raw)
+    return Marks(int(sdo[0x1016][1].raw), home, int(sdo[0x6041].raw), int(sdo[0x6064].raw))
+
+
+def decide_homing(be, marks: list[Marks]) -> bool:
+    """Before anything is written: drives that kept the state file's home reference keep their counts
+    (``be.kept_home``, no homing); else homing from the state file must be possible
+    (:func:`check_before_homing`). True when a fault reset must come first (:func:`check_left_states`)."""
+    reset = check_left_states(be, marks)
+    why = kept_home(be, marks, be.homing.reference)
+    if not why:  # powered since that homing: their counts are the robot's
+        be.kept_home, be.home_counts = True, None
+        be.home_reference = np.asarray(be.homing.reference, dtype=np.int64)
+    elif be.home_counts is not None and be.home_from_state:
+        check_before_homing(be.robot, [m.counts for m in marks], be.home_counts, be.homing.at_standstill, why)
+    return reset
+
+
+def kept_home(be, marks: list[Marks], reference) -> str:
+    """'' when every drive still holds this host's heartbeat supervision and the home position it was
+    homed to (``reference``, from the state file): powered since that homing, so its counts are the
+    robot's (a power cycle resets both objects to their defaults); else what a drive holds instead."""
     if reference is None:
-        return False
+        return "no home reference in the state file"
     want = consumer_heartbeat(be)
-    return all(c == want and h == int(r) for (c, h, _sw), r in zip(marks, reference, strict=True))
+    for axis, (m, r) in enumerate(zip(marks, reference, strict=True)):
+        if m.consumer != want:
+            return (
+                f"drive {AXES[axis]} has consumer heartbeat 0x1016:1 = 0x{m.consumer:08X}, not this host's "
+                f"0x{want:08X} (a power cycle resets it)"
+            )
+        if m.home != int(r):
+            return f"drive {AXES[axis]} has home position {m.home}, not the state file's {int(r)} (homed since)"
+    return ""
 
 
-def check_left_states(be, marks) -> bool:
+def check_left_states(be, marks: list[Marks]) -> bool:
     """The states the last host left the drives in; True when a fault reset must bring them to SWITCH
     ON DISABLED first (QUICK STOP ACTIVE after a lost host, or FAULT by the lost heartbeat). A drive in
     FAULT for another cause is refused: that cause is for the operator to clear."""
     reset = False
-    for axis, (node, (_c, _h, sw)) in enumerate(zip(be.nodes, marks, strict=True)):
-        state = state_of_statusword(sw)
+    for axis, (node, m) in enumerate(zip(be.nodes, marks, strict=True)):
+        state = state_of_statusword(m.statusword)
         if state == "FAULT":
             code = int(node.sdo[0x603F].raw)
             if code != EMCY_HEARTBEAT:
@@ -142,17 +175,16 @@ def check_left_states(be, marks) -> bool:
     return reset
 
 
-def check_before_homing(robot, before, home_counts, at_standstill: bool = True) -> None:
+def check_before_homing(robot, before, home_counts, at_standstill: bool = True, why: str = "") -> None:
     """Homing from a state file: each drive must report either the state's counts (it stayed
     powered, within 0.5 mm) or 0 (a power-up); anything else means the axis moved while the host
     was away. A state saved mid-motion (the host died while the robot moved) gives no counts to home
-    to: drives that lost their positions since are refused."""
+    to: drives that lost their home since (``why``) are refused."""
     if not at_standstill:
         raise ExecutionError(
-            "the drives lost their home position (a power cycle: 0x1016 and the home position are at their "
-            "defaults) after the host stopped mid-motion, and the state file's counts are of up to "
-            f"{STATE_PERIOD_S} s before that stop: the membrane's position is unknown; check the robot, then "
-            "home it at the plan's start with --confirm-home and no state file"
+            f"the drives no longer hold the home they had when the host stopped mid-motion ({why}), and the "
+            f"state file's counts are of up to {STATE_PERIOD_S} s before that stop: the membrane's position is "
+            "unknown; check the robot, then home it at the plan's start with --confirm-home and no state file"
         )
     tol = 0.5 * MM * robot.counts_per_m
     for axis, (got, want) in enumerate(zip(before, home_counts, strict=True)):
