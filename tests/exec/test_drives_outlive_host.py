@@ -161,13 +161,14 @@ def test_udp_multicast_channels_name_a_port():
 
 
 def test_drives_on_python_cans_own_bus_get_the_simulators_allowance(robot):
-    """udp_multicast is python-can's bus between processes of this host: drives there share its CPUs
-    (their scheduling noise is the host's), as in-process simulated drives do; a real bus does not."""
+    """udp_multicast is python-can's bus between processes of this host, virtual its bus within one process:
+    drives there share the host's CPUs (their scheduling noise is the host's); a real bus does not."""
     base, extra = CanopenBackend.feedback_jitter_s, CanopenBackend.simulator_jitter_s
     assert CanopenBackend(robot, "udp_multicast", "239.74.163.2:43200").feedback_jitter_s == base + extra
     assert CanopenBackend(robot, "socketcan", "can0").feedback_jitter_s == base
     assert CanopenBackend(robot, "udp_multicast", "239.74.163.2:43200").sdo_timeout_s == 0.3 + extra
     assert CanopenBackend(robot, "socketcan", "can0").sdo_timeout_s == 0.3
+    assert CanopenBackend(robot, "virtual", "vp").sdo_timeout_s == 0.3 + extra
 
 
 # ---------------------------------------------------------------------- in process, one virtual bus

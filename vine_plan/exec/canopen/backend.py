@@ -95,9 +95,9 @@ class CanopenBackend(Backend):
     feedback_delay_ticks = 2  # applied at the next SYNC, reported by TPDO at the one after
     feedback_jitter_s = 0.3  # SYNC, TPDO and the loop run on separate threads; VM stalls of 150 ms were seen
     simulator_jitter_s = 0.3
-    """Added to the jitter while simulated drives share this process or this host (drills and tests; a
-    ``udp_multicast`` bus is python-can's own, between processes on the host): under load their SYNC,
-    TPDO and heartbeat threads starve with the loop, a noise real drives do not have."""
+    """Added to the jitter while simulated drives share this process or host (drills, tests; python-can's
+    ``virtual`` and ``udp_multicast`` buses): under load their SYNC, TPDO and heartbeat threads starve with
+    the loop, a noise real drives do not have."""
     following_error_window_mm = 3.0
     """The drives' own following-error window 0x6065 [mm] (a backstop behind the executor's check)."""
     consumer_heartbeat_factor = 3
@@ -153,7 +153,7 @@ class CanopenBackend(Backend):
         self.simulated = simulated
         self.sdo_timeout_s = 0.3
         """How long an SDO answer may take [s] (canopen's default; an EPOS2 answers within milliseconds)."""
-        if simulated is not None or interface == "udp_multicast":  # python-can's own bus: nodes on this host
+        if simulated is not None or interface in ("virtual", "udp_multicast"):  # python-can's own: on this host
             self.feedback_jitter_s = type(self).feedback_jitter_s + self.simulator_jitter_s
             self.sdo_timeout_s += self.simulator_jitter_s  # their SDO server starves with the host under load
         self.channels = list(robot.pressure)
