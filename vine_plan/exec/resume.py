@@ -80,10 +80,9 @@ def state_mismatch(robot: RobotSpec, state_path: str | Path | None, measured, to
     return ""
 
 
-def resume_from_state(robot: RobotSpec, plan: Plan, state_path: str | Path | None) -> ResumePoint:
-    """The rest of ``plan`` after the segments of it the state file says are done, re-timed from
-    the saved positions; refused without a state file, for a state of another plan, or when the
-    plan already finished."""
+def _resumable(robot: RobotSpec, plan: Plan, state_path: str | Path | None) -> tuple[dict, str]:
+    """The state file a resume of ``plan`` continues from, and the plan's id; refused without a state
+    file, for a state of another plan, or when the plan already finished."""
     if not state_path:
         raise InvalidInputError("--resume needs --state FILE (where the last run stopped)")
     st = load_state(state_path, robot)
@@ -94,10 +93,18 @@ def resume_from_state(robot: RobotSpec, plan: Plan, state_path: str | Path | Non
         raise InvalidInputError(
             f"{state_path}: plan_id = {st['plan_id']!r}: the state is of another plan (this one is {pid})"
         )
-    counts = state_counts(st)
     done = st["completed_segments"]
     if done >= len(plan.segments) or st["status"] == "succeeded":
         raise InvalidInputError(f"{state_path}: the plan already finished ({done} segments done)")
+    return st, pid
+
+
+def resume_from_state(robot: RobotSpec, plan: Plan, state_path: str | Path | None) -> ResumePoint:
+    """The rest of ``plan`` after the segments of it the state file says are done, re-timed from
+    the saved positions; refused without a state file, for a state of another plan, or when the
+    plan already finished."""
+    st, pid = _resumable(robot, plan, state_path)
+    counts, done = state_counts(st), st["completed_segments"]
     first = round(plan.segments[done].t_start_s / MOTOR_DT)
     start = TipState(np.array(st["tip_mm"]) * MM, st["zeta_mm"] * MM)
     rest = retime_rest(robot, plan, first, counts)
@@ -122,8 +129,7 @@ def resume_from_drives(robot: RobotSpec, plan: Plan, state_path: str | Path, mea
     heartbeat timeout later, ± :data:`RESUME_TOLERANCE_MM`; else a one-line refusal (the axis moved
     while the host was away). The rest is re-timed from the nearest point of that path, and the tip
     and membrane offset are the forward kinematics of the counts."""
-    point = resume_from_state(robot, plan, state_path)  # the refusals of a state of another plan, or done
-    st = load_state(state_path, robot)
+    st, pid = _resumable(robot, plan, state_path)  # read once; no re-timing from the file's older counts
     saved, m = state_counts(st), np.asarray(measured, dtype=np.int64)
     tol = RESUME_TOLERANCE_MM * MM * robot.counts_per_m
     seg = plan.segments[st["completed_segments"]]
@@ -146,8 +152,7 @@ def resume_from_drives(robot: RobotSpec, plan: Plan, state_path: str | Path, mea
     seg_k = interrupted_segment(plan, tick)
     guess = plan.segments[seg_k].end.state
     start = forward_kinematics(robot, TipState.home(robot), counts_to_travel(robot, m), guess=guess).state
-    rest = retime_rest(robot, plan, tick, m)
-    return replace(point, plan=rest, counts=m, start=start, segment_offset=seg_k, twin=None)
+    return ResumePoint(retime_rest(robot, plan, tick, m), m, start, pid, seg_k, None)
 
 
 def retime_rest(robot: RobotSpec, plan: Plan, tick: int, measured_counts) -> Plan:
