@@ -166,9 +166,10 @@ def test_drives_on_python_cans_own_bus_get_the_simulators_allowance(robot):
     base, extra = CanopenBackend.feedback_jitter_s, CanopenBackend.simulator_jitter_s
     assert CanopenBackend(robot, "udp_multicast", "239.74.163.2:43200").feedback_jitter_s == base + extra
     assert CanopenBackend(robot, "socketcan", "can0").feedback_jitter_s == base
-    assert CanopenBackend(robot, "udp_multicast", "239.74.163.2:43200").sdo_timeout_s == 0.3 + extra
+    sim_sdo = CanopenBackend.simulator_sdo_timeout_s
+    assert CanopenBackend(robot, "udp_multicast", "239.74.163.2:43200").sdo_timeout_s == sim_sdo
     assert CanopenBackend(robot, "socketcan", "can0").sdo_timeout_s == 0.3
-    assert CanopenBackend(robot, "virtual", "vp").sdo_timeout_s == 0.3 + extra
+    assert CanopenBackend(robot, "virtual", "vp").sdo_timeout_s == sim_sdo
 
 
 # ---------------------------------------------------------------------- in process, one virtual bus

@@ -98,6 +98,7 @@ class CanopenBackend(Backend):
     """Added to the jitter while simulated drives share this process or host (drills, tests; python-can's
     ``virtual`` and ``udp_multicast`` buses): under load their SYNC, TPDO and heartbeat threads starve with
     the loop, a noise real drives do not have."""
+    simulator_sdo_timeout_s = 2.0  # their SDO server starves with the host: CI saw over 0.6 s under load
     following_error_window_mm = 3.0
     """The drives' own following-error window 0x6065 [mm] (a backstop behind the executor's check)."""
     consumer_heartbeat_factor = 3
@@ -151,11 +152,10 @@ class CanopenBackend(Backend):
         self.sub = dict(spec.pressure_subindex)
         self.ao, self.ai = spec.analog_output_index, spec.analog_input_index
         self.simulated = simulated
-        self.sdo_timeout_s = 0.3
-        """How long an SDO answer may take [s] (canopen's default; an EPOS2 answers within milliseconds)."""
+        self.sdo_timeout_s = 0.3  # how long an SDO answer may take [s] (canopen's; an EPOS2's take ms)
         if simulated is not None or interface in ("virtual", "udp_multicast"):  # python-can's own: on this host
             self.feedback_jitter_s = type(self).feedback_jitter_s + self.simulator_jitter_s
-            self.sdo_timeout_s += self.simulator_jitter_s  # their SDO server starves with the host under load
+            self.sdo_timeout_s = self.simulator_sdo_timeout_s
         self.channels = list(robot.pressure)
         self._lock = threading.Lock()
         self._counts = np.zeros(5, dtype=np.int64)
