@@ -19,9 +19,12 @@ import json
 import math
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vine_plan.errors import InvalidInputError, field_error
+
+if TYPE_CHECKING:
+    import numpy as np
 
 MAX_FILE_BYTES = 64 * 2**20
 """Largest file read [bytes] (a long plan at 100 Hz is a few MB)."""
@@ -348,6 +351,51 @@ class Table:
         return tuple(v)
 
     # ------------------------------------------------------------------ nesting
+    def matrix(self, key: str, cols: int, unit: str, lo: float, hi: float, *, integer: bool = False,
+               max_rows: int = 10_000_000) -> np.ndarray:  # fmt: skip
+        """Rows of ``cols`` numbers (ints when ``integer``), each within [lo, hi], at most ``max_rows``."""
+        import numpy as np
+
+        rows = self.raw(key)
+        if not isinstance(rows, list) or len(rows) > max_rows:
+            raise self.error(key, rows, f"must be a list of at most {max_rows} rows of {cols} numbers [{unit}]")
+        kinds = (int,) if integer else (int, float)
+        for i, row in enumerate(rows):
+            if (
+                not isinstance(row, list)
+                or len(row) != cols
+                or not all(isinstance(x, kinds) and not isinstance(x, bool) for x in row)
+            ):
+                what = "integers" if integer else "numbers"
+                raise self.error(f"{key}[{i}]", row, f"must be a row of {cols} {what} [{unit}]")
+        try:
+            a = np.array(rows, dtype=np.int64 if integer else float).reshape(len(rows), cols)
+        except OverflowError:
+            a = np.full((len(rows), cols), np.inf)
+        bad = ~np.isfinite(a) | (a < lo) | (a > hi) if not integer else (a < lo) | (a > hi)
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            raise self.error(f"{key}[{i}][{j}]", rows[i][j], f"must be a finite number from {lo:g} to {hi:g} [{unit}]")
+        return a
+
+    def frame(self, key: str) -> tuple[tuple[float, float, float], ...] | None:
+        """A right-handed orthonormal frame as three rows (within 1e-3, then re-orthonormalized), or None."""
+        rows = self.raw(key, default=None)
+        if rows is None:
+            return None
+        ok = isinstance(rows, list) and len(rows) == 3 and all(isinstance(r, list) and len(r) == 3 for r in rows)
+        cells = [x for row in rows for x in row] if ok else []
+        ok = ok and all(is_number(x) for x in cells)
+        if not ok:
+            raise self.error(key, rows, "must be 3 rows of 3 numbers (the axes e1, e2, e3)")
+        import numpy as np
+
+        f = np.asarray(rows, float)
+        if not np.allclose(f @ f.T, np.eye(3), atol=1e-3) or np.linalg.det(f) < 0:
+            raise self.error(key, rows, "must be a right-handed orthonormal frame (rows: unit axes at right angles)")
+        u, _s, vt = np.linalg.svd(f)
+        return tuple(tuple(float(x) for x in row) for row in u @ vt)
+
     def sub(self, key: str, *, required: bool = True) -> Table:
         """The sub-table ``key`` (an empty table when absent and not required)."""
         v = self.raw(key, _MISSING if required else {}, " (a table)")

@@ -49,6 +49,14 @@ def nonnegative(text: str) -> float:
     return v
 
 
+def fraction(text: str) -> float:
+    """A share from 0 to 0.2 (argparse type: the robust fraction of a scan's points)."""
+    v = nonnegative(text)
+    if v > 0.2:
+        raise argparse.ArgumentTypeError(f"{text!r} must be from 0 to 0.2")
+    return v
+
+
 def count(lo: int, hi: int):
     """An integer argument within [lo, hi]."""
 
@@ -269,6 +277,21 @@ def build_parser() -> argparse.ArgumentParser:
         "json",
     )
     bt.add_argument("path", help="folder, glob or file")
+
+    ob = sub.add_parser("object", help="object files from real surfaces")
+    obsub = ob.add_subparsers(dest="object_command", required=True, parser_class=Parser)
+    of = add(obsub, "fit", "object_commands.object_fit", "fit the object solid to a mesh or a point cloud", "json")
+    of.add_argument("file", help="mesh (STL, OBJ, PLY, OFF, GLB) or points (PLY, .npy, CSV: x y z)")
+    of.add_argument("-o", "--output", required=True, metavar="OBJECT.toml", help="write the object file here")
+    of.add_argument("--units", choices=("mm", "m"), default="mm", help="the file's length unit (default mm)")
+    of.add_argument("--mass-g", type=positive, help="the object's mass [g]")
+    of.add_argument("--density", type=positive, metavar="KG_M3", help="density [kg/m^3] (a closed mesh: its volume)")
+    of.add_argument("--friction", type=positive, help="friction with the fingertips (default 0.5, assumed)")
+    of.add_argument("--robust-fraction", type=fraction, default=0.0,
+                    help="share of a scan's points the fit may leave outside (noise), 0-0.2 (default 0)")  # fmt: skip
+    of.add_argument("--tolerance-mm", type=positive, default=2.0, help="largest RMS residual accepted [mm]")
+    of.add_argument("--origin-mm", type=finite, nargs=3, metavar=("X", "Y", "Z"),
+                    help="where the file's origin is in the robot's base frame [mm] (default 0 0 0)")  # fmt: skip
 
     ca = sub.add_parser("cache", help="the on-disk cache of built solvers, maps and curves")
     casub = ca.add_subparsers(dest="cache_command", required=True, parser_class=Parser)

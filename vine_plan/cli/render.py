@@ -84,6 +84,18 @@ def cache_clear(d: dict) -> list[str]:
     return [f"removed {d['removed']} entries ({_size(d['bytes'])}) from {d['path']}"]
 
 
+def object_fit(d: dict) -> list[str]:
+    """What was fitted and written."""
+    f = d["fit"]
+    dims = ", ".join(f"{k} {v}" for k, v in d["dimensions"].items() if k != "edges")
+    return [
+        f"{d['object_file']}: a {d['member']} fitted to {d['kind']} {d['source_file']} ({f['points']} points)",
+        f"  {dims}; centre {d['position_mm']} mm; mass {d['mass_g']} g",
+        f"  RMS residual {f['rms_mm']} mm, largest {f['max_residual_mm']} mm; pushed out {f['inflation_mm']} mm "
+        f"to enclose {f['enclosed_fraction']:.1%}",
+    ]
+
+
 def cache_fill(d: dict) -> list[str]:
     """Which solvers are ready, and where."""
     where = d["path"] if d["enabled"] else "memory only (VINE_PLAN_CACHE is off)"

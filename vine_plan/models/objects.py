@@ -3,8 +3,13 @@
 Shapes: ``cylinder`` (``diameter_mm``, ``length_mm``, ``axis``), ``sphere``
 (``diameter_mm``), ``box`` (``size_mm = [a, b, c]``, ``axis`` = direction of the first
 edge, the second edge z × axis, normalized (x × axis for an axis near z), the third
-completing a right-handed frame). Position is the
+completing a right-handed frame), ``solid`` (the whole family of :mod:`vine_plan.models.shapes`:
+``size_mm`` of the core box, ``section_rounding_mm``, ``rounding_mm``; what ``object fit`` writes).
+A box or a solid may give its frame as ``axes`` (three rows). Position is the
 geometric centre in the robot base frame; the centre of mass may be offset from it.
+
+Instead of a shape, ``mesh_file`` or ``points_file`` names a real surface: the solid is fitted to it
+on load (:mod:`vine_plan.surface`, cached by the file's digest) and grasps are checked against it.
 
 For grasp geometry the object's cross-section in the finger plane is taken as a circle
 whose radius is the object's half-width along the fingers' lateral direction (its widest
@@ -15,7 +20,7 @@ plane, conservative otherwise (documented in ``docs/object_format.md``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -25,8 +30,8 @@ from vine_plan.schema import Table, load_toml
 from vine_plan.units import GRAM, MM
 
 OBJECT_SCHEMA = "vine_plan.object/1"
-SHAPES = ("cylinder", "sphere", "box")
-SHAPE_DIMS = {"cylinder": 2, "sphere": 1, "box": 3}
+SHAPES = ("cylinder", "sphere", "box", "solid")
+SHAPE_DIMS = {"cylinder": 2, "sphere": 1, "box": 3, "solid": 5}
 """How many dimensions each shape has (:attr:`ObjectSpec.dims_m`)."""
 
 
@@ -37,9 +42,10 @@ class ObjectSpec:
     name: str
     """Object name."""
     shape: str
-    """``cylinder``, ``sphere`` or ``box``."""
+    """``cylinder``, ``sphere``, ``box`` or ``solid``."""
     dims_m: tuple[float, ...]
-    """Cylinder (diameter, length); sphere (diameter,); box (a, b, c) [m]."""
+    """Cylinder (diameter, length); sphere (diameter,); box (a, b, c); solid (the core box's a, b, c,
+    the section rounding, the overall rounding) [m]."""
     mass_kg: float
     """Mass [kg]."""
     com_offset_m: tuple[float, float, float]
@@ -70,6 +76,11 @@ class ObjectSpec:
     axes: tuple[tuple[float, float, float], ...] | None = None
     """The object's frame e1, e2, e3 as rows, base frame (None: from ``axis`` by the file
     format's convention; set when the object is seen from a turned base)."""
+    fit: dict | None = None
+    """How the solid was fitted to a real surface (member, residuals, source file and its SHA-256; mm)."""
+    surface: object = field(default=None, compare=False, repr=False)
+    """The real surface (:class:`vine_plan.surface.check.Surface`, base frame) when the object comes
+    from a mesh or a scan; grasps are checked against it."""
 
     def rolled(self, roll_rad: float) -> ObjectSpec:
         """The same world-fixed object seen from the robot's base turned by ``roll_rad`` about its
@@ -83,8 +94,13 @@ class ObjectSpec:
 
         from dataclasses import replace
 
+        surface = self.surface
+        if surface is not None:
+            turn = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+            surface = replace(surface, points_m=surface.points_m @ turn.T)
         return replace(
             self,
+            surface=surface,
             position_m=rot(self.position_m),
             axis=rot(self.axis),
             axes=tuple(rot(tuple(float(x) for x in row)) for row in self.frame()),
@@ -95,7 +111,15 @@ class ObjectSpec:
     @property
     def main_dimension_m(self) -> float:
         """The main dimension of paper Table S2 (diameter, or largest box edge) [m]."""
+        if self.shape == "solid":
+            return 2 * max(self.half_width_m(e) for e in self.frame())
         return self.dims_m[0] if self.shape != "box" else max(self.dims_m)
+
+    def solid_params(self):
+        """The solid in the base frame (:class:`~vine_plan.models.shapes.ShapeParams`, centred at its centre)."""
+        from vine_plan.models.shapes import object_shape
+
+        return object_shape(self, (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
 
     def frame(self) -> np.ndarray:
         """Object axes e1 (cylinder axis or first box edge), e2, e3 as rows, base frame."""
@@ -109,6 +133,13 @@ class ObjectSpec:
         convention's), a sphere's ``diameter_mm``, a cylinder's and its ``length_mm``."""
         if self.shape == "box":
             return {"size_mm": [round(d / MM, 4) for d in self.dims_m], "edges": np.round(self.frame(), 9).tolist()}
+        if self.shape == "solid":
+            return {
+                "size_mm": [round(d / MM, 4) for d in self.dims_m[:3]],
+                "section_rounding_mm": round(self.dims_m[3] / MM, 4),
+                "rounding_mm": round(self.dims_m[4] / MM, 4),
+                "edges": np.round(self.frame(), 9).tolist(),
+            }
         out = {"diameter_mm": round(self.dims_m[0] / MM, 4)}
         if self.shape == "cylinder":
             out["length_mm"] = round(self.dims_m[1] / MM, 4)
@@ -118,6 +149,11 @@ class ObjectSpec:
         """Whether the section in the plane of ``normal`` through the centre is a circle."""
         if self.shape == "sphere":
             return True
+        if self.shape == "solid":
+            a1, a2, a3, rho_cs, _rho = self.dims_m
+            if a1 == a2 == a3 == rho_cs == 0.0:
+                return True
+            return a2 == a3 == 0.0 and abs(float(np.dot(self.frame()[0], normal))) > 0.999
         return self.shape == "cylinder" and abs(float(np.dot(self.axis, normal))) > 0.999
 
     def half_width_m(self, direction) -> float:
@@ -129,6 +165,10 @@ class ObjectSpec:
         if self.shape == "cylinder":
             c = abs(float(np.dot(d, self.axis)))
             return 0.5 * (c * self.dims_m[1] + math.sqrt(max(0.0, 1 - c * c)) * self.dims_m[0])
+        if self.shape == "solid":
+            from vine_plan.models.shapes import support
+
+            return support(self.solid_params(), d)
         e = self.frame()
         return 0.5 * float(sum(abs(np.dot(d, e[i])) * self.dims_m[i] for i in range(3)))
 
@@ -164,32 +204,65 @@ def frame_of_axis(axis) -> np.ndarray:
 
 
 def parse_object(d: dict, where: str = "<object>") -> ObjectSpec:
-    """Validate a parsed object table and build the ObjectSpec."""
+    """Validate a parsed object table and build the ObjectSpec (fitting the solid to a ``mesh_file``
+    or ``points_file`` when it names one)."""
     r = Table(d, where)
     r.string("schema", default=OBJECT_SCHEMA, choices=(OBJECT_SCHEMA,))
     name = r.string("name", default=Path(where).stem or "object", max_len=200)
-    shape = r.string("shape", choices=SHAPES)
+    fitted = None
+    surface_key = next((k for k in ("mesh_file", "points_file") if r.has(k)), None)
     size = {"lo": 0.0, "lo_open": True, "hi": SIZE_MM}
-    if shape == "cylinder":
-        dims = (r.number("diameter_mm", "mm", **size), r.number("length_mm", "mm", **size))
-    elif shape == "sphere":
-        dims = (r.number("diameter_mm", "mm", **size),)
+    axes = None
+    if surface_key is not None:
+        from vine_plan.surface.objects import fit_object
+
+        for k in ("shape", "position_mm", "axis", "axes"):
+            if r.has(k):
+                raise r.error(k, r.raw(k), f"not with {surface_key}: the solid and its pose are fitted to the surface")
+        fitted = fit_object(r, surface_key, where)
+        shape, dims, pos, axes = "solid", fitted.dims_mm, fitted.position_mm, fitted.axes
+        axis = axes[0]
     else:
-        dims = r.vector("size_mm", 3, "mm", **size)
-    mass = r.number("mass_g", "g", lo=0, lo_open=True, hi=1e6)
-    friction = r.number("friction", "-", lo=0, lo_open=True, hi=10)
-    com = r.vector("com_offset_mm", 3, "mm", lo=-SIZE_MM, hi=SIZE_MM, default=(0.0, 0.0, 0.0))
-    pos = r.vector("position_mm", 3, "mm", lo=-BIG_MM, hi=BIG_MM)
-    axis = r.vector("axis", 3, "-", lo=-1e3, hi=1e3, default=(0.0, 1.0, 0.0))
+        shape = r.string("shape", choices=SHAPES)
+        if shape == "cylinder":
+            dims = (r.number("diameter_mm", "mm", **size), r.number("length_mm", "mm", **size))
+        elif shape == "sphere":
+            dims = (r.number("diameter_mm", "mm", **size),)
+        elif shape == "solid":
+            core = {"lo": 0.0, "hi": SIZE_MM}
+            dims = (*r.vector("size_mm", 3, "mm", **core), r.number("section_rounding_mm", "mm", **core),
+                    r.number("rounding_mm", "mm", **core))  # fmt: skip
+            if max(dims) <= 0.0:
+                raise r.error("size_mm", list(dims[:3]), "a solid needs a size or a rounding above 0 mm")
+        else:
+            dims = r.vector("size_mm", 3, "mm", **size)
+        pos = r.vector("position_mm", 3, "mm", lo=-BIG_MM, hi=BIG_MM)
+        axes = r.frame("axes") if shape in ("box", "solid") else None
+        if axes is not None and r.has("axis"):
+            raise r.error("axis", r.raw("axis"), "give the frame once: axes (rows) or axis, not both")
+        axis = axes[0] if axes is not None else r.vector("axis", 3, "-", lo=-1e3, hi=1e3, default=(0.0, 1.0, 0.0))
     n = math.sqrt(sum(a * a for a in axis))
     if n < 1e-9:
         raise r.error("axis", list(axis), "must be a non-zero direction")
+    if fitted is not None and fitted.volume_m3 is not None and r.has("density_kg_m3"):
+        if r.has("mass_g"):
+            raise r.error("density_kg_m3", r.raw("density_kg_m3"), "give mass_g or density_kg_m3, not both")
+        mass = r.number("density_kg_m3", "kg/m^3", lo=0, lo_open=True, hi=1e5) * fitted.volume_m3 / GRAM
+    elif r.has("density_kg_m3"):
+        raise r.error("density_kg_m3", r.raw("density_kg_m3"),
+                      "needs a volume: a closed, manifold mesh_file (give mass_g instead)")  # fmt: skip
+    else:
+        mass = r.number("mass_g", "g", lo=0, lo_open=True, hi=1e6)
+    friction = r.number("friction", "-", lo=0, lo_open=True, hi=10)
+    com_default = (0.0, 0.0, 0.0) if fitted is None else fitted.com_offset_mm
+    com = r.vector("com_offset_mm", 3, "mm", lo=-SIZE_MM, hi=SIZE_MM, default=com_default)
     place = r.vector("place_mm", 3, "mm", lo=-BIG_MM, hi=BIG_MM, default=None)
     fmax = r.number("max_contact_force_n", "N", lo=0, lo_open=True, hi=1e4, default=None)
     modes = r.strings("modes", min_len=1, max_len=len(GRASP_MODES), choices=GRASP_MODES, default=GRASP_MODES)
     roll = r.number("approach_roll_deg", "deg", lo=-180.0, hi=180.0, default=None)
     sets = r.strings("finger_sets", min_len=1, max_len=64, default=None)
     source = r.string("source", default="", empty=True)
+    fit_info = fitted.info if fitted is not None else _fit_table(r)
     expected = r.expected("expected", GRASP_EXPECTED)
     known = r.known_disagreement(expected)
     r.finish()
@@ -210,9 +283,24 @@ def parse_object(d: dict, where: str = "<object>") -> ObjectSpec:
         modes=tuple(modes),
         approach_roll_rad=None if roll is None else math.radians(roll),
         finger_sets=sets,
+        axes=axes,
+        fit=fit_info,
+        surface=None if fitted is None else fitted.surface,
     )
     _check_com_inside(spec, where)
     return spec
+
+
+def _fit_table(r: Table) -> dict | None:
+    """The ``fit`` table ``object fit`` writes (what the solid was fitted to: informative, kept as read)."""
+    if not r.has("fit"):
+        return None
+    t = r.sub("fit")
+    out = {k: t.raw(k) for k in t.keys()}
+    bad = [k for k, v in out.items() if not isinstance(v, (str, int, float, bool))]
+    if bad:
+        raise t.error(bad[0], out[bad[0]], "the fit table holds numbers and strings only")
+    return out
 
 
 def _check_com_inside(obj: ObjectSpec, where: str) -> None:

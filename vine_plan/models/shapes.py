@@ -7,6 +7,7 @@ cross-section in (e2, e3) that is a rectangle of half extents (a2, a3) rounded b
 - sphere of radius r:            a = (0, 0, 0), rho_cs = 0, rho = r
 - cylinder (axis e1, radius r):   a = (L/2, 0, 0), rho_cs = r, rho = 0
 - box (edges along e1, e2, e3):   a = (a, b, c)/2, rho_cs = 0, rho = 0
+- capsule (axis e1, radius r):    a = (L/2, 0, 0), rho_cs = 0, rho = r (``solid``, as fitted)
 
 :func:`sdf` is the exact signed distance (negative inside) of that solid, for any
 orientation, written on components so it runs on floats, NumPy arrays and CasADi
@@ -132,6 +133,9 @@ def object_shape(obj, u, n) -> ShapeParams:
     if obj.shape == "cylinder":
         d, length = obj.dims_m
         return ShapeParams(axes, (length / 2, 0.0, 0.0), d / 2, 0.0)
+    if obj.shape == "solid":  # the whole family (a fitted object): core box, section and overall rounding
+        l1, l2, l3, rho_cs, rho = obj.dims_m
+        return ShapeParams(axes, (l1 / 2, l2 / 2, l3 / 2), rho_cs, rho)
     return ShapeParams(axes, tuple(x / 2 for x in obj.dims_m), 0.0, 0.0)
 
 

@@ -43,31 +43,6 @@ MAX_S = 1e6
 """Bound on any time in a plan [s]."""
 
 
-def _matrix(t: Table, key: str, cols: int, unit: str, lo: float, hi: float, *, integer: bool = False) -> np.ndarray:
-    """Rows of ``cols`` numbers (ints when ``integer``), each within [lo, hi]."""
-    rows = t.raw(key)
-    if not isinstance(rows, list) or len(rows) > MAX_SAMPLES:
-        raise t.error(key, rows, f"must be a list of at most {MAX_SAMPLES} rows of {cols} numbers [{unit}]")
-    kinds = (int,) if integer else (int, float)
-    for i, row in enumerate(rows):
-        if (
-            not isinstance(row, list)
-            or len(row) != cols
-            or not all(isinstance(x, kinds) and not isinstance(x, bool) for x in row)
-        ):
-            what = "integers" if integer else "numbers"
-            raise t.error(f"{key}[{i}]", row, f"must be a row of {cols} {what} [{unit}]")
-    try:
-        a = np.array(rows, dtype=np.int64 if integer else float).reshape(len(rows), cols)
-    except OverflowError:
-        a = np.full((len(rows), cols), np.inf)
-    bad = ~np.isfinite(a) | (a < lo) | (a > hi) if not integer else (a < lo) | (a > hi)
-    if bad.any():
-        i, j = np.argwhere(bad)[0]
-        raise t.error(f"{key}[{i}][{j}]", rows[i][j], f"must be a finite number from {lo:g} to {hi:g} [{unit}]")
-    return a
-
-
 def _series(t: Table, key: str, unit: str, lo: float, hi: float) -> np.ndarray:
     """A list of 1 to MAX_SAMPLES finite numbers within [lo, hi]."""
     v = t.raw(key)
@@ -151,8 +126,8 @@ def plan_from_dict(d: dict, where: str = "<plan>") -> Plan:
     if list(axes) != list(AXES):
         raise ms.error("axes", list(axes), f"must be {list(AXES)}")
     t = _series(ms, "t_s", "s", 0, MAX_S)
-    counts = _matrix(ms, "counts", 5, "counts", -INT32 - 1, INT32, integer=True)
-    travel = _matrix(ms, "travel_mm", 5, "mm", -BIG_MM, BIG_MM)
+    counts = ms.matrix("counts", 5, "counts", -INT32 - 1, INT32, integer=True)
+    travel = ms.matrix("travel_mm", 5, "mm", -BIG_MM, BIG_MM)
     ms.finish()
     if not len(t) == len(counts) == len(travel):
         raise ms.error("counts", f"{len(counts)} rows", f"t_s, counts and travel_mm must have equal lengths ({len(t)})")
@@ -166,7 +141,7 @@ def plan_from_dict(d: dict, where: str = "<plan>") -> Plan:
     ps.integer("rate_hz", lo=PRESSURE_RATE_HZ, hi=PRESSURE_RATE_HZ)
     channels = ps.strings("channels", min_len=1, max_len=16)
     pt = _series(ps, "t_s", "s", 0, MAX_S)
-    pk = _matrix(ps, "kpa", len(channels), "kPa", 0, 1e3)
+    pk = ps.matrix("kpa", len(channels), "kPa", 0, 1e3)
     ps.finish()
     pdt = PRESSURE_DT
     if len(pt) != len(pk):
@@ -223,7 +198,7 @@ def plan_from_dict(d: dict, where: str = "<plan>") -> Plan:
         )
     _check_chain(where, start, segs, counts, t)
     steps = _check_steps(where, segs)
-    tip = _matrix(r, "tip_path_mm", 4, "s, mm", -BIG_MM, BIG_MM) if r.has("tip_path_mm") else np.zeros((0, 4))
+    tip = r.matrix("tip_path_mm", 4, "s, mm", -BIG_MM, BIG_MM) if r.has("tip_path_mm") else np.zeros((0, 4))
     scene = Scene()
     if r.has("scene"):
         st = r.sub("scene")

@@ -22,6 +22,34 @@ MAX_ITEMS = 10_000
 """Most objects, supports, places or targets in one scene."""
 
 
+SURFACE_FACES = 6000
+"""A mesh up to this many triangles goes into a plan's scene whole; a larger one, or a scan, as points."""
+SURFACE_POINTS = 2000
+"""Points of a scan (or of a large mesh) a plan's scene keeps for drawing."""
+
+
+@dataclass(frozen=True)
+class SurfaceSample:
+    """The real surface of an object from a mesh or a scan, as a plan keeps it for drawing."""
+
+    kind: str
+    """``mesh`` (vertices and faces) or ``points``."""
+    points_m: tuple[tuple[float, float, float], ...]
+    """Vertices or points, base frame [m]."""
+    faces: tuple[tuple[int, int, int], ...] | None
+    source: str
+    """The file it was read from."""
+
+    @classmethod
+    def of(cls, surface) -> SurfaceSample:
+        """What a plan keeps of a :class:`vine_plan.surface.check.Surface` (1 µm resolution)."""
+        small = surface.faces is not None and len(surface.faces) <= SURFACE_FACES
+        pts = surface.points_m if small else surface.display_points(SURFACE_POINTS)
+        rows = tuple(tuple(float(v) for v in row) for row in np.round(np.asarray(pts, float), 6))
+        faces = tuple(tuple(int(i) for i in f) for f in surface.faces) if small else None
+        return cls("mesh" if small else "points", rows, faces, surface.source)
+
+
 @dataclass(frozen=True)
 class Solid:
     """A posed solid: its shape, centre, axes and dimensions (as :class:`ObjectSpec` gives them)."""
@@ -36,6 +64,8 @@ class Solid:
     """The shape's dimensions as :attr:`ObjectSpec.dims_m` orders them [m]."""
     frame: tuple[tuple[float, float, float], ...]
     """The object's axes as rows (e1 = axis, e2, e3), base frame."""
+    surface: SurfaceSample | None = None
+    """The real surface the solid was fitted to (an object from a mesh or a scan), else None."""
 
     @classmethod
     def of(cls, obj) -> Solid:
@@ -46,6 +76,7 @@ class Solid:
             tuple(float(v) for v in obj.axis),
             tuple(float(v) for v in obj.dims_m),
             tuple(tuple(float(v) for v in row) for row in np.asarray(obj.frame(), float)),
+            None if obj.surface is None else SurfaceSample.of(obj.surface),
         )
 
 
@@ -127,13 +158,31 @@ def _mm(v) -> list[float]:
 
 
 def _solid_dict(s: Solid) -> dict:
-    return {
+    out = {
         "shape": s.shape,
         "center_mm": _mm(s.center_m),
         "axis": np.round(np.asarray(s.axis, float), 12).tolist(),
         "dims_mm": _mm(s.dims_m),
         "frame": np.round(np.asarray(s.frame, float), 12).tolist(),
     }
+    if s.surface is not None:
+        out["surface"] = {"kind": s.surface.kind, "source_file": s.surface.source,
+                          "points_mm": np.round(np.asarray(s.surface.points_m) / MM, 3).tolist()}  # fmt: skip
+        if s.surface.faces is not None:
+            out["surface"]["faces"] = [list(f) for f in s.surface.faces]
+    return out
+
+
+def _surface(t: Table) -> SurfaceSample:
+    kind = t.string("kind", choices=("mesh", "points"))
+    source = t.string("source_file", max_len=4096, empty=True)
+    pts = t.matrix("points_mm", 3, "mm", -BIG_MM, BIG_MM)
+    faces = None
+    if kind == "mesh":
+        rows = t.matrix("faces", 3, "index", 0, len(pts) - 1, integer=True)
+        faces = tuple(tuple(int(i) for i in row) for row in rows)
+    t.finish()
+    return SurfaceSample(kind, tuple(tuple(float(v) * MM for v in row) for row in pts), faces, source)
 
 
 def scene_to_dict(s: Scene) -> dict:
@@ -183,7 +232,8 @@ def _solid(t: Table) -> Solid:
     center = _point(t, "center_mm")
     axis = tuple(float(v) for v in _unit(t, "axis"))
     n = SHAPE_DIMS[shape]
-    dims = tuple(v * MM for v in t.numbers("dims_mm", "mm", min_len=n, max_len=n, lo=0.0, lo_open=True, hi=BIG_MM))
+    open_ = shape != "solid"  # a solid's core may be empty (a sphere fitted as a solid)
+    dims = tuple(v * MM for v in t.numbers("dims_mm", "mm", min_len=n, max_len=n, lo=0.0, lo_open=open_, hi=BIG_MM))
     rows = t.raw("frame")
     if not isinstance(rows, list) or len(rows) != 3:
         raise t.error("frame", rows, "must be 3 rows of 3 numbers (the object's axes)")
@@ -199,8 +249,9 @@ def _solid(t: Table) -> Solid:
         raise t.error("frame", f.tolist(), "must be a right-handed orthonormal frame (rows: the object's axes)")
     if not np.allclose(f[0], axis, atol=1e-6):
         raise t.error("frame[0]", f[0].tolist(), f"must be the axis {list(axis)}")
+    surface = _surface(t.sub("surface")) if t.has("surface") else None
     t.finish()
-    return Solid(shape, center, axis, dims, tuple(frame))
+    return Solid(shape, center, axis, dims, tuple(frame), surface)
 
 
 def _step(t: Table, key: str = "step") -> int:

@@ -31,6 +31,7 @@ from vine_plan.planning.forces import PULL_OUT, ForceCheck, check_contact_forces
 from vine_plan.planning.grasp_params import GraspParams
 from vine_plan.planning.grasp_solve import GraspSolution
 from vine_plan.robot.spec import RobotSpec
+from vine_plan.surface.check import finger_clearance, surface_violations
 from vine_plan.units import DEG, MM
 
 
@@ -127,7 +128,52 @@ def recheck_grasp(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, prm: Gr
             gap = float(sdf(prm.shape, sx * tip[0], tip[1], 0.0, sol.seating_m)) - fg.thickness_m / 2
             if abs(gap) > TOUCH_M:
                 out.append(f"fingertips do not touch the object (gap {gap / MM:.2f} mm)")
+    if obj.surface is not None:  # the plan is on the fitted solid; the fingers must clear the real surface
+        out += surface_violations(obj.surface, finger_tubes(robot, prm, sol), fg.thickness_m / 2)
     return out
+
+
+def _to_base(robot: RobotSpec, prm: GraspParams, sol: GraspSolution):
+    """Finger-frame points (..., 3) to the base frame, for a solution."""
+    u, n, v = prm.frame
+    g = np.asarray(sol.tip_m, float) - robot.torus_radius_m * n
+
+    def base(p):
+        p = np.asarray(p, float)
+        return g + p[..., :1] * u + p[..., 1:2] * n + p[..., 2:3] * v
+
+    return base
+
+
+def finger_tubes(robot: RobotSpec, prm: GraspParams, sol: GraspSolution, n: int = 129) -> list[tuple[str, np.ndarray]]:
+    """Each finger's axis, dense and deflected at its pivot, base frame [m] (name, (n, 3))."""
+    base, fg = _to_base(robot, prm, sol), prm.fingers.geom
+    out = []
+    for i, (side, sx) in enumerate((("R", 1.0), ("L", -1.0))):
+        axis = finger_axis(fg, sol.toroid_rad, sol.bending_rad, n, float(sol.pivot_rad[i]))
+        out.append(
+            (f"{sol.finger_set} {side}", base(np.column_stack([sx * axis[:, 0], axis[:, 1], np.zeros(len(axis))])))
+        )
+    return out
+
+
+def surface_report(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, prm: GraspParams, points_mm) -> dict:
+    """The grasp against the real surface: the fingers' least clearance and where, each reported
+    contact's distance from the surface (mm), and the fit it was planned on."""
+    surf = obj.surface
+    w = finger_clearance(surf, finger_tubes(robot, prm, sol), prm.fingers.geom.thickness_m / 2)
+    d = surf.distance(np.asarray(points_mm, float).reshape(-1, 3) * MM) if len(points_mm) else np.zeros(0)
+    return {
+        "kind": surf.kind,
+        "source_file": surf.source,
+        "sha256": surf.sha256,
+        "tolerance_mm": round(surf.tolerance_m / MM, 4),
+        "fit": dict(obj.fit or {}),
+        "finger_clearance_mm": round(w["clearance_m"] / MM, 4),
+        "closest_finger": w["finger"],
+        "closest_point_mm": np.round(w["point_m"] / MM, 4).tolist(),
+        "contact_distance_mm": np.round(d / MM, 4).tolist(),
+    }
 
 
 def grasp_geometry(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, force: ForceCheck, contacts=None) -> dict:
@@ -137,12 +183,9 @@ def grasp_geometry(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, force:
     their own code."""
     prm, contacts = contacts or contact_set(robot, obj, sol)
     design, fg = prm.fingers.design, prm.fingers.geom
-    u, n, v = prm.frame
+    n = prm.frame[1]
     g = np.asarray(sol.tip_m, float) - robot.torus_radius_m * n
-
-    def base(p):
-        p = np.asarray(p, float)
-        return g + p[..., :1] * u + p[..., 1:2] * n + p[..., 2:3] * v
+    base = _to_base(robot, prm, sol)
 
     k_rot = float(pivot_stiffness(robot, design, sol.body_pressure_pa, sol.finger_pressure_pa))
     credit = credited_pivot(robot, design)
@@ -191,6 +234,8 @@ def grasp_geometry(robot: RobotSpec, obj: ObjectSpec, sol: GraspSolution, force:
                 "gap_mm": round(c.gap_m / MM, 4),
             }
         )
+    if obj.surface is not None:
+        geo_obj["surface"] = surface_report(robot, obj, sol, prm, [c["point_mm"] for c in out_contacts])
     return {
         "geometry": {
             "fingers": fingers,

@@ -47,6 +47,7 @@ COLORS = {
     "camera": (30, 170, 90),
     "payload": (200, 60, 160),
     "object": (230, 170, 40),
+    "fit": (120, 90, 20),
     "target": (220, 40, 40),
     "support": (120, 120, 140),
 }
@@ -59,7 +60,8 @@ class Shape:
     name: str
     """Scene path (``/robot/body``)."""
     kind: str
-    """``mesh`` (vertices, faces), ``lines`` (segments (n, 2, 3), thickness), ``sphere``
+    """``mesh`` (vertices, faces; ``wireframe``), ``points`` (points (n, 3), size), ``lines`` (segments
+    (n, 2, 3), thickness), ``sphere``
     (centre, radius), ``box`` (centre, rotation, size) or ``cylinder`` (centre, rotation,
     radius, height along the rotation's z)."""
     color: tuple[int, int, int]
@@ -383,7 +385,49 @@ def object_shape(name: str, solid, opacity: float | None = None, color=COLORS["o
         return Shape(
             name, "box", color, {"center": c, "rotation": rot, "size": np.asarray(solid.dims_m, float)}, opacity
         )
+    if solid.shape == "solid":
+        v, f = solid_mesh(solid)
+        return Shape(name, "mesh", color, {"center": c, "vertices": v, "faces": f}, opacity)
     raise ValueError(f"no drawing for object shape {solid.shape!r}")  # a new shape is drawn here (docs/layout.md)
+
+
+def object_shapes(name: str, solid, opacity: float | None = None, color=COLORS["object"]) -> list[Shape]:
+    """An object as drawn: its solid; for an object from a mesh or a scan, the real surface (the mesh,
+    or its points) with the fitted solid as a wireframe (``<name>_fit``)."""
+    sample = getattr(solid, "surface", None)
+    if sample is None:
+        return [object_shape(name, solid, opacity, color)]
+    c = np.asarray(solid.center_m, float)
+    pts = np.asarray(sample.points_m, float)
+    if sample.faces is not None:
+        real = Shape(name, "mesh", color, {"center": c, "vertices": pts, "faces": np.asarray(sample.faces, np.uint32)},
+                     opacity)  # fmt: skip
+    else:
+        real = Shape(name, "points", color, {"center": c, "points": pts, "size": 1.5 * MM}, opacity)
+    v, f = solid_mesh(solid)
+    fit = Shape(f"{name}_fit", "mesh", COLORS["fit"], {"center": c, "vertices": v, "faces": f, "wireframe": True})
+    return [real, fit]
+
+
+def solid_mesh(solid, rows: int = 25, cols: int = 48) -> tuple[np.ndarray, np.ndarray]:
+    """The surface of a ``solid`` (the fitted family, convex) as vertices and faces: a latitude-longitude
+    grid of directions from its centre, each cast to the surface by bisection of the exact SDF."""
+    from vine_plan.models.shapes import ShapeParams, sdf
+
+    l1, l2, l3, rho_cs, rho = (solid.dims_m + (0.0,) * 5)[:5] if solid.shape == "solid" else (0, 0, 0, 0, 0)
+    axes = np.asarray(solid.frame, float)
+    shape = ShapeParams(tuple(axes.ravel()), (l1 / 2, l2 / 2, l3 / 2), rho_cs, rho)
+    lat = np.linspace(1e-3, math.pi - 1e-3, rows)
+    lon = np.linspace(0.0, 2 * math.pi, cols, endpoint=False)
+    th, ph = np.meshgrid(lat, lon, indexing="ij")
+    d = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=-1).reshape(-1, 3)
+    lo, hi = np.zeros(len(d)), np.full(len(d), 2.0 * (l1 + l2 + l3 + rho_cs + rho) + 1e-6)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        q = mid[:, None] * d
+        inside = np.asarray(sdf(shape, q[:, 0], q[:, 1], q[:, 2], 0.0)) <= 0
+        lo, hi = np.where(inside, mid, lo), np.where(inside, hi, mid)
+    return np.asarray(solid.center_m, float) + lo[:, None] * d, _grid_faces(rows, cols)
 
 
 def closed_interval(spans: list[Span], step: int | None = None) -> tuple[float, float] | None:
@@ -413,7 +457,9 @@ def carried_interval(spans: list[Span], step: int | None = None) -> tuple[float,
 def moved(shape: Shape, offset: np.ndarray) -> Shape:
     """The same shape translated by ``offset`` [m]."""
     d = dict(shape.data)
-    d["center"] = np.asarray(d["center"], float) + offset
+    for key in ("center", "vertices", "points"):  # a mesh or a cloud moves with its centre
+        if key in d:
+            d[key] = np.asarray(d[key], float) + offset
     return Shape(shape.name, shape.kind, shape.color, d, shape.opacity)
 
 

@@ -166,6 +166,8 @@ class Viewer:
         if h is not None and getattr(h, "_vp_kind", None) == shape.kind:
             if shape.kind == "mesh":
                 h.vertices = np.asarray(d["vertices"], np.float32)
+            elif shape.kind == "points":
+                h.points = np.asarray(d["points"], np.float32)
             elif shape.kind == "lines":
                 h.points = np.asarray(d["segments"], np.float32)
                 h.thickness = float(d["thickness"])
@@ -179,6 +181,9 @@ class Viewer:
             h = sc.add_mesh_simple(
                 shape.name, d["vertices"], d["faces"], color=shape.color, opacity=shape.opacity, side="double"
             )
+        elif shape.kind == "points":
+            h = sc.add_point_cloud(shape.name, np.asarray(d["points"], np.float32), colors=shape.color,
+                                   point_size=float(d["size"]))  # fmt: skip
         elif shape.kind == "lines":
             h = sc.add_line_segments(
                 shape.name, np.asarray(d["segments"], np.float32), colors=shape.color, thickness=float(d["thickness"])

@@ -25,6 +25,7 @@ from vine_plan.view.scene import (
     carried_interval,
     closed_interval,
     object_shape,
+    object_shapes,
     rotation_to,
 )
 
@@ -147,7 +148,8 @@ def _plan_source(robot: RobotSpec, plan, name: str, fps: float) -> ViewSource:
     src.roll_rad = sc.approach_roll_rad
     for obj in sc.objects:
         path = "/things/object" if obj.step is None else f"/things/object_{obj.step}"
-        src.things.append(Thing(object_shape(path, obj.solid), carried_interval(tl.segments, obj.step)))
+        for shape in object_shapes(path, obj.solid):  # a real surface with its fitted solid
+            src.things.append(Thing(shape, carried_interval(tl.segments, obj.step)))
     if sc.fingers is not None:
         src.bending_rad[sc.fingers.finger_set] = FingerShape(sc.fingers.bending_rad, sc.fingers.pivots_rad)
         src.closed = closed_interval(tl.segments)

@@ -180,9 +180,11 @@ def grasp_figure(robot, result):
     )
     _tip_path(ax, plan, "top")
     from vine_plan.plan.scene import Solid
-    from vine_plan.view.scene import object_shape
+    from vine_plan.view.scene import object_shapes
 
-    draw_thing(ax, object_shape("o", Solid.of(obj)), "top", label=obj.name, color="tab:red", alpha=0.5)
+    for k, shape in enumerate(object_shapes("o", Solid.of(obj))):  # a real surface: and its fitted solid
+        label = obj.name if k == 0 else "fitted solid"
+        draw_thing(ax, shape, "top", label=label, color="tab:red", alpha=0.5)
     release = next((s for s in plan.segments if s.kind == "release"), None)
     if release is not None:
         r = np.asarray(release.start.state.tip_m) / MM
@@ -194,6 +196,23 @@ def grasp_figure(robot, result):
     _cross_section(left[1], robot, result)
     _timelines(robot, plan, strip, right)
     return fig
+
+
+def _real_section(ax, surface, origin, frame) -> None:
+    """The real surface in the finger plane: a mesh's section (trimesh), or a scan's points within 2 mm."""
+    u, n, v = frame
+    if surface.faces is not None:
+        import trimesh
+        from matplotlib.collections import LineCollection
+
+        mesh = trimesh.Trimesh(surface.points_m, surface.faces, process=False)
+        q = np.asarray(trimesh.intersections.mesh_plane(mesh, v, origin), float).reshape(-1, 2, 3) - origin
+        lines = np.stack([q @ u, q @ n], axis=-1) / MM
+        ax.add_collection(LineCollection(lines, colors="k", linewidths=1.4, label="real surface (mesh section)"))
+        return
+    q = surface.points_m - origin
+    near = np.abs(q @ v) < 2 * MM
+    ax.plot(q[near] @ u / MM, q[near] @ n / MM, "k.", ms=2, label="real surface (scan points within 2 mm)")
 
 
 def _cross_section(ax, robot, result) -> None:
@@ -236,7 +255,11 @@ def _cross_section(ax, robot, result) -> None:
     d = np.asarray(sdf(prm.shape, gx * MM, gy * MM, np.zeros_like(gx), ch.seating_m), float)
     ax.contourf(gx, gy, d, levels=[-1.0, 0.0], colors=["tab:red"], alpha=0.35)
     ax.contour(gx, gy, d, levels=[0.0], colors=["tab:red"], linewidths=1.2)
-    ax.plot([], [], color="tab:red", lw=6, alpha=0.35, label=f"{obj.name} (section)")
+    if obj.surface is None:
+        ax.plot([], [], color="tab:red", lw=6, alpha=0.35, label=f"{obj.name} (section)")
+    else:
+        ax.plot([], [], color="tab:red", lw=6, alpha=0.35, label=f"{obj.name}: fitted solid (section)")
+        _real_section(ax, obj.surface, np.asarray(ch.tip_m) - robot.torus_radius_m * prm.frame[1], prm.frame)
     geo = grasp_geometry(robot, obj, ch, force, result.chosen.contacts)
     u, n, _ = prm.frame
     g = np.asarray(ch.tip_m) - robot.torus_radius_m * n

@@ -97,9 +97,18 @@ def draw_thing(ax, shape, view: str, label=None, **kw) -> None:
         c = np.asarray(d["center"]) / MM
         ax.add_patch(mp.Circle((c[i], c[j]), d["radius"] / MM, label=label, **style))
         return
+    if shape.kind == "points":  # a scan: its points
+        p = np.asarray(d["points"]) / MM
+        ax.plot(p[:, i], p[:, j], ".", ms=1.5, label=label, color=style["color"], alpha=min(1.0, style["alpha"] + 0.3))
+        return
     from vine_plan.view.scene import box_mesh, cylinder_mesh
 
-    v, _ = cylinder_mesh(d) if shape.kind == "cylinder" else box_mesh(d)
+    if shape.kind == "mesh":
+        v = np.asarray(d["vertices"], float)
+        if d.get("wireframe"):  # a fitted solid over the real surface: its outline only
+            style.update(fill=False, ls="--", lw=1.0)
+    else:
+        v, _ = cylinder_mesh(d) if shape.kind == "cylinder" else box_mesh(d)
     pts = v[:, [i, j]] / MM
     hull = _hull(pts)
     ax.add_patch(mp.Polygon(hull, closed=True, label=label, **style))
