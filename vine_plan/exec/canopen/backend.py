@@ -94,10 +94,10 @@ class CanopenBackend(Backend):
     name = "canopen"
     feedback_delay_ticks = 2  # applied at the next SYNC, reported by TPDO at the one after
     feedback_jitter_s = 0.3  # SYNC, TPDO and the loop run on separate threads; VM stalls of 150 ms were seen
-    simulator_jitter_s = 0.3
+    simulator_jitter_s = 0.6
     """Added to the jitter while simulated drives share this process or host (drills, tests; python-can's
     ``virtual`` and ``udp_multicast`` buses): under load their SYNC, TPDO and heartbeat threads starve with
-    the loop, a noise real drives do not have."""
+    the loop, a noise real drives do not have (beside the suite and busy processes: 636 ms seen)."""
     simulator_sdo_timeout_s = 2.0  # their SDO server starves with the host: CI saw over 0.6 s under load
     following_error_window_mm = 3.0
     """The drives' own following-error window 0x6065 [mm] (a backstop behind the executor's check)."""
