@@ -109,3 +109,46 @@ def test_a_mug_handle_deepens_the_section_instead_of_rounding_everything_out():
     ext = sorted(2 * (np.asarray(fit.half_m) + fit.rounding_m + np.array([0, 1, 1]) * fit.section_rounding_m))
     # about 82 mm across, 95 tall and 82 + 27 mm deep with the handle: not 109 mm across everywhere
     assert ext[0] < 0.086 and ext[2] < 0.115, ext
+
+
+def _view(mesh, n, rng, noise=0.001):
+    """One view from the base (the origin) of a mesh [m]: its facing side, depth noise along each ray."""
+    pts, face = trimesh.sample.sample_surface(mesh, 4 * n, seed=int(rng.integers(1 << 30)))
+    ray = pts / np.linalg.norm(pts, axis=1, keepdims=True)
+    seen = np.einsum("ij,ij->i", mesh.face_normals[face], ray) < -0.05
+    return pts[seen][:n] + rng.normal(0.0, noise, (min(n, int(seen.sum())), 1)) * ray[seen][:n]
+
+
+def test_a_noisy_view_of_a_turned_box_fits_a_box_not_a_huge_cylinder():
+    """Found by the independent check: 1 mm of noise put every member within 10 % of the best RMS, and
+    the simplest, a cylinder 1.7 m across, was kept. A solid reaching beyond the points' extent is not
+    what they show."""
+    rng = np.random.default_rng(2)
+    box = trimesh.creation.box((0.05, 0.04, 0.06))
+    box.apply_transform(trimesh.transformations.rotation_matrix(math.radians(30), [0, 1, 0]))
+    box.apply_translation([0, 0, 0.52])
+    fit = fit_solid(_view(box, 3000, rng), robust_fraction=0.02)
+    reach = np.asarray(fit.half_m) + fit.rounding_m + np.array([0, 1, 1]) * fit.section_rounding_m
+    assert np.sort(2 * reach) == pytest.approx([0.04, 0.05, 0.06], abs=0.005), (fit.member, 2 * reach)
+    assert np.linalg.norm(np.asarray(fit.center_m) - [0, 0, 0.52]) < 0.003
+
+
+def test_a_scan_of_one_face_is_refused_its_depth_unknown():
+    from vine_plan.errors import InvalidInputError
+
+    rng = np.random.default_rng(4)
+    box = trimesh.creation.box((0.05, 0.04, 0.06))
+    box.apply_translation([0, 0, 0.52])  # face-on: the view sees only its near face
+    with pytest.raises(InvalidInputError, match="one side of a thin solid"):
+        fit_solid(_view(box, 3000, rng), robust_fraction=0.02, scan=True)
+
+
+def test_gross_outliers_within_the_robust_fraction_do_not_steer_the_fit():
+    rng = np.random.default_rng(6)
+    d = rng.normal(size=(2000, 3))
+    centre = np.array([0, 0, 0.5])
+    ball = centre + 0.03 * d / np.linalg.norm(d, axis=1, keepdims=True) + rng.normal(0, 0.0005, (2000, 3))
+    far = centre + rng.uniform(-0.1, 0.1, (20, 3))  # 1 % anywhere in a 200 mm cube
+    fit = fit_solid(np.vstack([ball, far]), robust_fraction=0.02, scan=True)
+    assert fit.member == "sphere" and abs(fit.rounding_m - fit.inflation_m - 0.03) < 0.001
+    assert fit.rms_m < 0.001

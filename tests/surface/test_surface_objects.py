@@ -112,6 +112,10 @@ def test_a_volume_needs_a_closed_mesh_and_a_poor_fit_is_refused(tmp_path):
     _one_line_exit_2(_cli("grasp", str(f), "--json"), "shape", "mesh_file")
     f = _object(tmp_path, "gone", mesh_file="missing.stl", mass_g=1, friction=0.5)
     _one_line_exit_2(_cli("grasp", str(f)), "no such file")
+    trimesh.creation.box((60.0, 40.0, 30.0)).export(tmp_path / "box.stl")
+    box = str(tmp_path / "box.stl")
+    p = _cli("object", "fit", box, "-o", str(tmp_path / "o.toml"), "--mass-g", "5", "--density", "9")
+    _one_line_exit_2(p, "give one, not both")
 
 
 # ---------------------------------------------------------------------- grasps on the fit, checked on the surface

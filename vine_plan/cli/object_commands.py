@@ -27,6 +27,8 @@ def object_fit(args) -> Result:
     fit = fit_surface(sf, pts, args.robust_fraction)
     check_fit(fit, args.tolerance_mm, f"file = {args.file!r}")
     volume, centroid = volume_of(sf, pts)
+    if args.density is not None and args.mass_g is not None:
+        raise InvalidInputError(f"--mass-g {args.mass_g:g} and --density {args.density:g}: give one, not both")
     if args.density is not None:
         if volume is None:
             raise InvalidInputError(

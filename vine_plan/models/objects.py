@@ -211,6 +211,8 @@ def parse_object(d: dict, where: str = "<object>") -> ObjectSpec:
     name = r.string("name", default=Path(where).stem or "object", max_len=200)
     fitted = None
     surface_key = next((k for k in ("mesh_file", "points_file") if r.has(k)), None)
+    if r.has("mesh_file") and r.has("points_file"):
+        raise r.error("points_file", r.raw("points_file"), "give one surface: mesh_file or points_file, not both")
     size = {"lo": 0.0, "lo_open": True, "hi": SIZE_MM}
     axes = None
     if surface_key is not None:

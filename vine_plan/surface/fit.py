@@ -26,12 +26,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
+from vine_plan.errors import InvalidInputError
 from vine_plan.models.shapes import ShapeParams, sdf
+from vine_plan.units import MM
 
 FIT_SAMPLE = 1500
 """Points the least squares runs on (a seeded random subset of a larger cloud) [-]."""
 SNAP = 0.01
 """A size below this fraction of the points' extent is taken as zero (a sphere's core) [-]."""
+THIN = 0.2
+"""A solid whose smallest reach is below this share of its largest is thin (a plate, a disc) [-]."""
 SCREEN_SAMPLE = 300
 """Points every member of the family is first tried on [-]."""
 SCREEN_EVALS = 80
@@ -65,9 +69,10 @@ class Fit:
     rounding_m: float
     """The overall rounding, inflation included [m]."""
     rms_m: float
-    """RMS signed-distance residual of the points before inflation [m]."""
+    """RMS signed-distance residual of the points before inflation [m] (with a robust fraction: of the
+    points kept)."""
     max_residual_m: float
-    """Largest |residual| before inflation [m]."""
+    """Largest |residual| before inflation [m] (of the points kept)."""
     inflation_m: float
     """How far the surface was pushed out to enclose the points [m]."""
     points: int
@@ -185,14 +190,19 @@ def _orient(member: str, frame: np.ndarray, k: int) -> np.ndarray:
     return np.roll(frame, -k, axis=0) if member in _AXIAL else frame
 
 
-def fit_solid(points, robust_fraction: float = 0.0, seed: int = 0, enclose=None) -> Fit:
-    """Fit the solid to surface points (n, 3) [m]; ``enclose``: further points the inflation must
-    cover (a mesh's vertices, when ``points`` are area samples)."""
-    pts = np.asarray(points, float)
-    rng = np.random.default_rng(seed)
-    sample = pts[rng.choice(len(pts), FIT_SAMPLE, replace=False)] if len(pts) > FIT_SAMPLE else pts
+def _reach(member: str, x: np.ndarray) -> np.ndarray:
+    """How far the solid reaches from its centre along each of its axes [m]."""
+    sizes = _sizes(x, MEMBERS[member])
+    return sizes[:3] + sizes[4] + np.array([0.0, sizes[3], sizes[3]])
+
+
+def _select(sample: np.ndarray) -> tuple[float, str, np.ndarray, np.ndarray]:
+    """The simplest member within 10 % of the best RMS whose solid the points can bound (rms, member,
+    frame, x): a member that reaches further from its centre than the points' whole extent is not
+    what they show (a noisy face fits a huge cylinder about as well as a box)."""
     screen = sample[:SCREEN_SAMPLE]
     frame0 = _frame(screen)
+    extent = float(np.ptp(sample, axis=0).max())
     tried = []  # (rms, simplicity, member, frame, x): every member, screened on a few points
     for rank, member in enumerate(MEMBERS):
         if member == "solid":
@@ -200,22 +210,85 @@ def fit_solid(points, robust_fraction: float = 0.0, seed: int = 0, enclose=None)
         for k in range(3) if member in _AXIAL else range(1):
             f = _orient(member, frame0, k)
             rms, x = _solve(member, f, screen, max_nfev=SCREEN_EVALS)
-            tried.append((rms, rank, member, f, x))
+            x = _bounded(member, f, x, screen)  # an open surface's core cut back to the points first
+            if _reach(member, x).max() <= extent + 1e-3:
+                tried.append((rms, rank, member, f, x))
+    if not tried:
+        raise InvalidInputError(
+            f"no solid of the family fits these points within their own extent ({extent / MM:.1f} mm): they "
+            "show too little of the object (one face of it?); scan it from more sides, or give its shape"
+        )
     best = min(t[0] for t in tried)
-    good = [t for t in tried if t[0] <= 1.1 * best + 5e-5]
-    _rms, _rank, member, frame, x = min(good, key=lambda t: (t[1], t[0]))
-    rms, x = _solve(member, frame, sample, x)
-    x = _bounded(member, frame, x, sample)
-    if rms > 0.02 * float(np.ptp(sample, axis=0).max()):  # no simple member follows it: every size free
+    for _r, _k, member, frame, x in sorted((t for t in tried if t[0] <= 1.1 * best + 5e-5), key=lambda t: t[1:3]):
+        rms, x = _solve(member, frame, sample, x)
+        x = _bounded(member, frame, x, sample)
+        if _reach(member, x).max() <= extent + 1e-3:
+            break
+    else:
+        raise InvalidInputError(
+            f"every solid fitted to these points reaches beyond their own extent ({extent / MM:.1f} mm): they "
+            "show too little of the object; scan it from more sides, or give its shape"
+        )
+    if rms > 0.02 * extent:  # no simple member follows it: every size free
         r2, x2 = _solve("solid", frame, sample, _to_solid(member, x))
-        if r2 < 0.8 * rms:
+        if r2 < 0.8 * rms and _reach("solid", x2).max() <= extent + 1e-3:
             rms, member, x = r2, "solid", x2
+    return rms, member, frame, x
+
+
+def fit_solid(points, robust_fraction: float = 0.0, seed: int = 0, enclose=None, scan: bool = False) -> Fit:
+    """Fit the solid to surface points (n, 3) [m]; ``enclose``: further points the inflation must
+    cover (a mesh's vertices, when ``points`` are area samples); ``scan``: the points are a scan (a
+    thin solid of which they show one side only is refused: its depth was not measured).
+
+    With a ``robust_fraction``, the worst-fitting share of the points is left out and the fit made
+    again on the rest (gross outliers do not steer it), and its RMS is that of the points kept."""
+    pts = np.asarray(points, float)
+    rng = np.random.default_rng(seed)
+    sample = pts[rng.choice(len(pts), FIT_SAMPLE, replace=False)] if len(pts) > FIT_SAMPLE else pts
+    if robust_fraction > 0.0:  # gross outliers out first (far from the points' median), at most the share
+        sample = _pruned(sample, robust_fraction)
+    rms, member, frame, x = _select(sample)
+    for _ in range(2 if robust_fraction > 0.0 else 0):  # trimmed least squares: the worst share out
+        r = np.abs(_residuals(x, frame, sample, MEMBERS[member]))
+        rms, member, frame, x = _select(sample[r <= np.quantile(r, 1.0 - robust_fraction)])
     allpts = pts if enclose is None else np.vstack([pts, np.asarray(enclose, float)])
     r_all = _residuals(x, frame, allpts, MEMBERS[member])
     if robust_fraction == 0.0 and float(r_all.max()) > max(3 * rms, 1e-3):  # a part the family cannot follow
         grown = [(member, frame, x), ("solid", *_grown(member, frame, x, allpts, r_all > max(3 * rms, 1e-3)))]
         member, frame, x = min(grown, key=lambda g: _enclosing_volume(g[0], g[1], g[2], allpts))
-    return _finish(member, frame, x, pts, allpts, robust_fraction)
+    fit = _finish(member, frame, x, pts, allpts, robust_fraction)
+    if scan:
+        _check_depth_seen(fit, pts)
+    return fit
+
+
+def _pruned(pts: np.ndarray, fraction: float) -> np.ndarray:
+    """The points without gross outliers: those farther from the points' median than the median distance
+    plus six median absolute deviations, at most ``fraction`` of them (the farthest first)."""
+    d = np.linalg.norm(pts - np.median(pts, axis=0), axis=1)
+    med = float(np.median(d))
+    cut = med + 6.0 * float(np.median(np.abs(d - med))) + 1e-4
+    far = np.flatnonzero(d > cut)
+    drop = far[np.argsort(d[far])[::-1][: int(fraction * len(pts))]]
+    return np.delete(pts, drop, axis=0)
+
+
+def _check_depth_seen(fit: Fit, pts: np.ndarray) -> None:
+    """Refuse a thin solid fitted to a scan whose points, across it, spread no more than their noise: one
+    surface seen from one side (a single view of one face of a box fits a disc), whose depth is unknown."""
+    axes = np.asarray(fit.axes)
+    reach = np.asarray(fit.half_m) + fit.rounding_m + np.array([0.0, 1.0, 1.0]) * fit.section_rounding_m
+    k = int(np.argmin(reach))
+    if reach[k] >= THIN * reach.max():
+        return
+    across = float(np.std((pts - np.asarray(fit.center_m)) @ axes[k]))
+    if across <= 2.5 * fit.rms_m + 1e-4:
+        raise InvalidInputError(
+            f"the scan shows one side of a thin solid ({2 * reach.max() / MM:.1f} mm across, {2 * reach[k] / MM:.1f} "
+            f"mm deep along {np.round(axes[k], 3).tolist()}): its depth was not measured; scan it from more sides, "
+            "or give its shape"
+        )
 
 
 def _bounded(member: str, frame: np.ndarray, x: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -284,6 +357,8 @@ def _finish(member, frame, x, pts, allpts, robust_fraction) -> Fit:
         return np.asarray(sdf(shape, q[:, 0], q[:, 1], q[:, 2], 0.0))
 
     r = dist(pts)
+    if robust_fraction > 0.0:  # the residuals of the points kept (the worst share is noise)
+        r = r[np.abs(r) <= np.quantile(np.abs(r), 1.0 - robust_fraction)]
     r_all = dist(allpts)
     need = float(np.quantile(r_all, 1.0 - robust_fraction)) if robust_fraction > 0 else float(r_all.max())
     inflation = max(need, 0.0)

@@ -21,7 +21,7 @@ from vine_plan.surface.fit import Fit, fit_solid
 from vine_plan.surface.read import UNITS, SurfaceFile, read_surface
 from vine_plan.units import MM
 
-FIT_VERSION = 1
+FIT_VERSION = 2
 """Part of the fit's cache key: bump it when the fit changes what it returns."""
 MESH_SAMPLES = 6000
 """Area-weighted samples of a mesh's surface the fit runs on (its vertices are enclosed too) [-]."""
@@ -60,7 +60,10 @@ def fit_surface(sf: SurfaceFile, points_m: np.ndarray, robust_fraction: float) -
 
     def build() -> Fit:
         if sf.faces is None:
-            return fit_solid(points_m, robust_fraction)
+            try:
+                return fit_solid(points_m, robust_fraction, scan=True)
+            except InvalidInputError as e:
+                raise InvalidInputError(f"{sf.path}: {e}") from e
         import trimesh
 
         mesh = trimesh.Trimesh(points_m, sf.faces, process=False)

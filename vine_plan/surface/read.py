@@ -104,7 +104,7 @@ def read_surface(path: str | Path, kind: str, units: str = "mm", field: str = ""
     p = Path(path)
     field = field or f"{kind}_file"
     if not p.is_file():
-        raise InvalidInputError(f"{field} = {str(p)!r}: no such file")
+        raise InvalidInputError(f"{field} = {str(p)!r}: {'a folder, not a file' if p.is_dir() else 'no such file'}")
     if p.stat().st_size == 0:
         raise InvalidInputError(f"{field} = {str(p)!r}: the file is empty")
     suffix = p.suffix.lower()

@@ -253,12 +253,13 @@ def _cross_section(ax, robot, result) -> None:
     ys = np.linspace(-rt * 1.2, span * 1.6, 260)
     gx, gy = np.meshgrid(xs, ys)
     d = np.asarray(sdf(prm.shape, gx * MM, gy * MM, np.zeros_like(gx), ch.seating_m), float)
-    ax.contourf(gx, gy, d, levels=[-1.0, 0.0], colors=["tab:red"], alpha=0.35)
-    ax.contour(gx, gy, d, levels=[0.0], colors=["tab:red"], linewidths=1.2)
     if obj.surface is None:
+        ax.contourf(gx, gy, d, levels=[-1.0, 0.0], colors=["tab:red"], alpha=0.35)
+        ax.contour(gx, gy, d, levels=[0.0], colors=["tab:red"], linewidths=1.2)
         ax.plot([], [], color="tab:red", lw=6, alpha=0.35, label=f"{obj.name} (section)")
-    else:
-        ax.plot([], [], color="tab:red", lw=6, alpha=0.35, label=f"{obj.name}: fitted solid (section)")
+    else:  # the real surface drawn; the fitted solid as an outline (the planner's enclosing shape)
+        ax.contour(gx, gy, d, levels=[0.0], colors=["tab:red"], linewidths=1.2, linestyles="--")
+        ax.plot([], [], color="tab:red", lw=1.2, ls="--", label=f"{obj.name}: fitted solid (section)")
         _real_section(ax, obj.surface, np.asarray(ch.tip_m) - robot.torus_radius_m * prm.frame[1], prm.frame)
     geo = grasp_geometry(robot, obj, ch, force, result.chosen.contacts)
     u, n, _ = prm.frame
