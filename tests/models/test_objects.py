@@ -93,14 +93,16 @@ def test_object_inside_the_robot_is_refused():
 
 
 def test_problem_files_load():
-    """Every grasp problem file loads, with a paper source."""
+    """Every grasp problem file loads, with a paper source (a real-surface example: where it was made from)."""
     from pathlib import Path
 
     files = sorted(Path("problems/grasp").glob("*.toml"))
-    assert len(files) == 14  # Table S2 (9), stacking, beach ball, small cylinder, two of our own
+    # Table S2 (9), stacking, beach ball, small cylinder, two of our own; four meshes and scans (issue 26)
+    assert len(files) == 18
     for f in files:
         o = load_object(f)
-        assert "paper" in o.source and o.mass_kg > 0 and math.isfinite(o.friction)
+        assert o.mass_kg > 0 and math.isfinite(o.friction)
+        assert ("paper" in o.source) if o.surface is None else ("surfaces/make.py" in f.read_text() and o.source)
 
 
 def test_a_world_fixed_object_seen_from_a_turned_base_turns_the_other_way():

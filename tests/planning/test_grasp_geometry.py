@@ -85,6 +85,11 @@ def distance_to_object(obj: dict, p: np.ndarray) -> np.ndarray:
     frame = np.asarray(obj["edges"]) if "edges" in obj else _box_frame(obj["axis"])
     assert np.allclose(frame[0], obj["axis"], atol=1e-6)
     local = np.abs(q @ frame.T) - np.asarray(obj["size_mm"]) / 2
+    if obj["shape"] == "solid":  # the rounded family (a fitted object): the core box's section rounded, then all
+        sec = np.hypot(np.maximum(local[:, 1], 0), np.maximum(local[:, 2], 0)) + np.minimum(local[:, 1:].max(axis=1), 0)
+        sec -= obj["section_rounding_mm"]
+        out = np.hypot(np.maximum(local[:, 0], 0), np.maximum(sec, 0)) + np.minimum(np.maximum(local[:, 0], sec), 0)
+        return out - obj["rounding_mm"]
     return np.linalg.norm(np.maximum(local, 0), axis=1) + np.minimum(local.max(axis=1), 0)
 
 

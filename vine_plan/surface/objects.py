@@ -73,8 +73,9 @@ def fit_surface(sf: SurfaceFile, points_m: np.ndarray, robust_fraction: float) -
     return cache.cached("fit", key, build)
 
 
-def fit_info(fit: Fit, sf: SurfaceFile, robust_fraction: float) -> dict:
-    """The fit's figures as an object file's ``fit`` table keeps them (mm)."""
+def fit_info(fit: Fit, sf: SurfaceFile, robust_fraction: float, source: str | None = None) -> dict:
+    """The fit's figures as an object file's ``fit`` table keeps them (mm); ``source``: the file as the
+    user named it (relative to the object file: a plan does not depend on where the checkout is)."""
     return {
         "member": fit.member,
         "rms_mm": round(fit.rms_m / MM, 4),
@@ -83,7 +84,7 @@ def fit_info(fit: Fit, sf: SurfaceFile, robust_fraction: float) -> dict:
         "points": fit.points,
         "enclosed_fraction": round(fit.enclosed_fraction, 6),
         "robust_fraction": robust_fraction,
-        "source_file": sf.path,
+        "source_file": source or sf.path,
         "sha256": sf.sha256,
     }
 
@@ -121,7 +122,7 @@ def fit_object(r: Table, key: str, where: str) -> Fitted:
     check_fit(fit, fit_tol, f"{r.where}: {r.name(key)} = {name!r}")
     volume, centroid = volume_of(sf, pts)
     com = (0.0, 0.0, 0.0) if centroid is None else tuple(round(float(v), 6) for v in (centroid - fit.center_m) / MM)
-    info = fit_info(fit, sf, robust)
+    info = fit_info(fit, sf, robust, name)
     return Fitted(
         dims_mm=solid_dims_mm(fit),
         position_mm=tuple(float(v) / MM for v in fit.center_m),
@@ -129,7 +130,7 @@ def fit_object(r: Table, key: str, where: str) -> Fitted:
         com_offset_mm=com,
         volume_m3=volume,
         info=info,
-        surface=Surface(kind, pts, sf.faces, sf.path, sf.sha256, surf_tol * MM),
+        surface=Surface(kind, pts, sf.faces, name, sf.sha256, surf_tol * MM),
     )
 
 
