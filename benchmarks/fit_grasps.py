@@ -8,6 +8,11 @@ written as an STL, read back through an object file's ``mesh_file`` (fitted on l
 same object as its exact primitive is planned beside it. A case matches when both are refused, or
 both choose the same finger set and mode with force margins within 10 %. Also printed: the fit's
 worst relative error of the dimensions and the time of the fit against the time of planning.
+
+The baseline in the same run is the planner against itself: the exact primitive moved by
+``--nudge-mm`` (0.01 mm, a random direction) is planned too and compared with the exact one by
+the same rule. A fit cannot match more often than the planner matches a copy of the object it
+cannot tell apart from it (the fit's dimensions are within 0.04 %).
 """
 
 from __future__ import annotations
@@ -56,6 +61,17 @@ def case(kind: str, rng) -> tuple[trimesh.Trimesh, dict]:
     return mesh, {"shape": "box", "size_mm": e, "axes": axes.tolist(), "position_mm": at}
 
 
+def same(got: dict, want: dict) -> bool:
+    """Both refused, or the same finger set and mode with margins within 10 %."""
+    if got["feasible"] != want["feasible"]:
+        return False
+    if not got["feasible"]:
+        return True
+    return (got["finger_set"], got["mode"]) == (want["finger_set"], want["mode"]) and abs(
+        got["margin_n"] - want["margin_n"]
+    ) <= 0.10 * abs(want["margin_n"])
+
+
 def decide(robot, obj) -> dict:
     t0 = time.perf_counter()
     res = plan_grasp(robot, obj)
@@ -71,9 +87,11 @@ def main() -> None:
     ap.add_argument("--cases", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--draws", type=int, default=8, help="draws per case until the exact primitive is graspable")
+    ap.add_argument("--nudge-mm", type=float, default=0.01, help="the planner's own baseline: the exact object moved")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     robot, rng = default_robot(), np.random.default_rng(a.seed)
+    nudge = np.random.default_rng(a.seed + 1)  # its own stream: the cases are the same with or without it
     mass = {"mass_g": 60.0, "friction": 0.6}
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -98,26 +116,34 @@ def main() -> None:
             ext_true = sorted(2 * truth.half_width_m(e) for e in truth.frame())
             err = float(np.max(np.abs(np.subtract(ext_fit, ext_true)) / np.asarray(ext_true)))
             got = decide(robot, fitted)
-            same = got["feasible"] == want["feasible"]
-            if same and got["feasible"]:
-                same = (got["finger_set"], got["mode"]) == (want["finger_set"], want["mode"])
-                same = same and abs(got["margin_n"] - want["margin_n"]) <= 0.10 * abs(want["margin_n"])
+            step = nudge.normal(size=3)
+            moved = np.asarray(exact["position_mm"]) + a.nudge_mm * step / np.linalg.norm(step)
+            nudged = decide(robot, parse_object({**base, **exact, "position_mm": moved.tolist()}, "nudged"))
+            match, self_match = same(got, want), same(nudged, want)
             rows.append({"case": i, "kind": kind, "member": fitted.fit["member"], "dims_error": round(err, 5),
-                         "fit_s": round(fit_s, 3), "draws": draws, "fitted": got, "exact": want, "match": bool(same),
-                         "solid_mm": dims.round(3).tolist()})  # fmt: skip
+                         "fit_s": round(fit_s, 3), "draws": draws, "fitted": got, "exact": want, "nudged": nudged,
+                         "match": match, "nudged_match": self_match, "solid_mm": dims.round(3).tolist()})  # fmt: skip
             if not a.json:
-                g = f"{got.get('finger_set', '-')}/{got.get('mode', '-')} {got.get('margin_n', math.nan):.3f} N"
-                w = f"{want.get('finger_set', '-')}/{want.get('mode', '-')} {want.get('margin_n', math.nan):.3f} N"
+                verdict = f"{'match' if match else 'DIFFERS'} / {'match' if self_match else 'DIFFERS'}"
                 print(f"{i:>3} {kind:<9} fit {fitted.fit['member']:<9} dims {err:7.3%}  fit {fit_s:5.2f} s  "
-                      f"fitted {g:<32} exact {w:<32} {'match' if same else 'DIFFERS'}", flush=True)  # fmt: skip
+                      f"fitted {_short(got):<30} exact {_short(want):<30} nudged {_short(nudged):<30} {verdict}",
+                      flush=True)  # fmt: skip
     matches = sum(r["match"] for r in rows)
-    summary = {"cases": len(rows), "matches": matches, "worst_dims_error": max(r["dims_error"] for r in rows),
+    summary = {"cases": len(rows), "matches": matches, "nudged_matches": sum(r["nudged_match"] for r in rows),
+               "both_differ": sum(not r["match"] and not r["nudged_match"] for r in rows),
+               "nudge_mm": a.nudge_mm, "worst_dims_error": max(r["dims_error"] for r in rows),
                "feasible": sum(r["exact"]["feasible"] for r in rows)}  # fmt: skip
     if a.json:
         print(json.dumps({"summary": summary, "cases": rows}, indent=2))
     else:
-        print(f"{matches}/{len(rows)} match (both refused, or the same set and mode with margins within 10 %); "
-              f"{summary['feasible']} feasible; worst dimension error {summary['worst_dims_error']:.3%}")  # fmt: skip
+        print(f"fit: {matches}/{len(rows)} match the exact primitive (both refused, or the same set and mode with "
+              f"margins within 10 %); baseline, the planner against itself: {summary['nudged_matches']}/{len(rows)} "
+              f"of the exact primitives moved by {a.nudge_mm:g} mm match; {summary['feasible']} feasible; worst "
+              f"dimension error {summary['worst_dims_error']:.3%}")  # fmt: skip
+
+
+def _short(d: dict) -> str:
+    return f"{d.get('finger_set', '-')}/{d.get('mode', '-')} {d.get('margin_n', math.nan):.3f} N"
 
 
 if __name__ == "__main__":
