@@ -414,7 +414,9 @@ def solid_mesh(solid, rows: int = 25, cols: int = 48) -> tuple[np.ndarray, np.nd
     grid of directions from its centre, each cast to the surface by bisection of the exact SDF."""
     from vine_plan.models.shapes import ShapeParams, sdf
 
-    l1, l2, l3, rho_cs, rho = (solid.dims_m + (0.0,) * 5)[:5] if solid.shape == "solid" else (0, 0, 0, 0, 0)
+    if solid.shape != "solid":  # the other shapes are drawn as the viewer's own primitives (object_shape)
+        raise ValueError(f"solid_mesh draws the fitted family (shape 'solid'), not a {solid.shape!r}")
+    l1, l2, l3, rho_cs, rho = solid.dims_m  # the plan reader holds a solid to its five dimensions
     axes = np.asarray(solid.frame, float)
     shape = ShapeParams(tuple(axes.ravel()), (l1 / 2, l2 / 2, l3 / 2), rho_cs, rho)
     lat = np.linspace(1e-3, math.pi - 1e-3, rows)
