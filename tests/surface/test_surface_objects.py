@@ -78,6 +78,17 @@ def test_the_fit_is_cached_by_the_files_digest(tmp_path, monkeypatch):
 
 
 # ---------------------------------------------------------------------- bad input: one line, exit 2
+def _nan_vertex_obj(folder: Path) -> None:
+    """A 60×40×30 mm box as OBJ with its first vertex NaN."""
+    lines = trimesh.creation.box((60.0, 40.0, 30.0)).export(file_type="obj").splitlines()
+    first = next(i for i, line in enumerate(lines) if line.startswith("v "))
+    lines[first] = "v nan 20 15"
+    (folder / "e.obj").write_text("\n".join(lines) + "\n")
+
+
+FLAT_OBJ = "v 0 0 500\nv 40 0 500\nv 40 40 500\nv 0 40 500\nf 1 2 3\nf 1 3 4\n"
+
+
 @pytest.mark.parametrize(
     ("make", "needle"),
     [
@@ -90,6 +101,11 @@ def test_the_fit_is_cached_by_the_files_digest(tmp_path, monkeypatch):
         ),
         (lambda d: trimesh.creation.icosphere(3, 0.025).export(d / "e.stl"), "implausible"),  # metres read as mm
         (lambda d: (d / "e.csv").write_text("x,y,z\n1,2\n"), "x y z"),
+        # from the independent check (issue 26): a wire (a traceback before), a NaN vertex in a mesh
+        # (dropped silently by trimesh's processing before), a mesh of one flat face (a disc fitted to it)
+        (lambda d: np.save(d / "e.npy", np.c_[np.zeros((40, 2)), np.linspace(480, 540, 40)]), "lie on a line"),
+        (_nan_vertex_obj, "NaN"),
+        (lambda d: (d / "e.obj").write_text(FLAT_OBJ), "the mesh is flat"),
     ],
 )
 def test_bad_surface_files_are_one_line_with_exit_2(tmp_path, make, needle):
@@ -116,6 +132,26 @@ def test_a_volume_needs_a_closed_mesh_and_a_poor_fit_is_refused(tmp_path):
     box = str(tmp_path / "box.stl")
     p = _cli("object", "fit", box, "-o", str(tmp_path / "o.toml"), "--mass-g", "5", "--density", "9")
     _one_line_exit_2(p, "give one, not both")
+
+
+def test_a_robust_fraction_leaves_out_at_most_that_share_and_a_scan_with_strays_is_told_of_it(tmp_path):
+    """The fit encloses all but at most floor(f n) of n points (a quantile had left one more out),
+    and a scan whose stray points spoil the fit is told how to leave them out."""
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(4000, 3))
+    sphere = 25.0 * d / np.linalg.norm(d, axis=1, keepdims=True) + rng.normal(0, 0.3, (4000, 1)) * d / np.linalg.norm(
+        d, axis=1, keepdims=True
+    )
+    pts = np.r_[sphere, rng.uniform(-60, 60, (60, 3))] + [0, 0, 500]  # 1.5 % strays
+    np.save(tmp_path / "s.npy", pts)
+    for f in (0.02, 0.0151, 0.05):
+        p = _cli("object", "fit", str(tmp_path / "s.npy"), "-o", str(tmp_path / "o.toml"), "--mass-g", "20",
+                 "--robust-fraction", str(f), "--json")  # fmt: skip
+        assert p.returncode == 0, p.stderr
+        enclosed = json.loads(p.stdout)["fit"]["enclosed_fraction"]
+        assert round((1.0 - enclosed) * len(pts)) <= math.floor(f * len(pts)), (f, enclosed)
+    p = _cli("object", "fit", str(tmp_path / "s.npy"), "-o", str(tmp_path / "o.toml"), "--mass-g", "20")
+    _one_line_exit_2(p, "exceeds fit_tolerance_mm", "--robust-fraction")
 
 
 # ---------------------------------------------------------------------- grasps on the fit, checked on the surface
@@ -175,6 +211,13 @@ def test_the_mug_grasp_clears_the_handle_by_trimeshs_own_distance(robot):
         assert dist.min() - f["thickness_mm"] / 2 > 0.0, (f["name"], dist.min())
         _p, dist, _t = trimesh.proximity.closest_point(mesh, pts)
         assert dist.min() - f["thickness_mm"] / 2 > -1.0  # the whole mug: within the planner's touch
+    # the contacts are on the real mug (the independent check of issue 26: on a solid enclosing the
+    # handle too, the fingers pressed 10 mm off it), and the margin is the bare cylinder's (mug_mesh.toml)
+    contacts = np.array([c["point_mm"] for c in res.summary()["contacts"]])
+    _p, dist, _t = trimesh.proximity.closest_point(mesh, contacts)
+    assert len(contacts) >= 2 and dist.max() <= 1.0, dist
+    lo, hi = obj.expected["margin_n_min"], obj.expected["margin_n_max"]
+    assert lo <= res.force.margin_n <= hi
 
 
 def test_fingers_that_would_cut_the_real_surface_are_refused_saying_where(robot, tmp_path):

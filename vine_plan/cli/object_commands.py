@@ -25,7 +25,8 @@ def object_fit(args) -> Result:
     sf = read_any(args.file, args.units, "file")
     pts = placed(sf, args.origin_mm or (0.0, 0.0, 0.0), None)
     fit = fit_surface(sf, pts, args.robust_fraction)
-    check_fit(fit, args.tolerance_mm, f"file = {args.file!r}")
+    stray = "--robust-fraction" if sf.kind == "points" and args.robust_fraction == 0.0 else ""
+    check_fit(fit, args.tolerance_mm, f"file = {args.file!r}", stray)
     volume, centroid = volume_of(sf, pts)
     if args.density is not None and args.mass_g is not None:
         raise InvalidInputError(f"--mass-g {args.mass_g:g} and --density {args.density:g}: give one, not both")

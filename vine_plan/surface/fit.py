@@ -360,7 +360,10 @@ def _finish(member, frame, x, pts, allpts, robust_fraction) -> Fit:
     if robust_fraction > 0.0:  # the residuals of the points kept (the worst share is noise)
         r = r[np.abs(r) <= np.quantile(np.abs(r), 1.0 - robust_fraction)]
     r_all = dist(allpts)
-    need = float(np.quantile(r_all, 1.0 - robust_fraction)) if robust_fraction > 0 else float(r_all.max())
+    # at most the robust fraction of the points outside (an order statistic: a quantile interpolates
+    # between two points and left one more out than the fraction allows)
+    left_out = math.floor(robust_fraction * len(r_all) + 1e-9)
+    need = float(np.sort(r_all)[len(r_all) - 1 - left_out])
     inflation = max(need, 0.0)
     enclosed = float(np.mean(r_all <= inflation + 1e-12))
     return Fit(

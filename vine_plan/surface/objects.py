@@ -21,7 +21,7 @@ from vine_plan.surface.fit import Fit, fit_solid
 from vine_plan.surface.read import UNITS, SurfaceFile, read_surface
 from vine_plan.units import MM
 
-FIT_VERSION = 2
+FIT_VERSION = 3
 """Part of the fit's cache key: bump it when the fit changes what it returns."""
 MESH_SAMPLES = 6000
 """Area-weighted samples of a mesh's surface the fit runs on (its vertices are enclosed too) [-]."""
@@ -119,7 +119,8 @@ def fit_object(r: Table, key: str, where: str) -> Fitted:
     sf = read_surface(path, kind, units, field=r.name(key))
     pts = placed(sf, origin, axes)
     fit = fit_surface(sf, pts, robust)
-    check_fit(fit, fit_tol, f"{r.where}: {r.name(key)} = {name!r}")
+    stray = "robust_fraction =" if sf.kind == "points" and robust == 0.0 else ""
+    check_fit(fit, fit_tol, f"{r.where}: {r.name(key)} = {name!r}", stray)
     volume, centroid = volume_of(sf, pts)
     com = (0.0, 0.0, 0.0) if centroid is None else tuple(round(float(v), 6) for v in (centroid - fit.center_m) / MM)
     info = fit_info(fit, sf, robust, name)
@@ -134,11 +135,13 @@ def fit_object(r: Table, key: str, where: str) -> Fitted:
     )
 
 
-def check_fit(fit: Fit, tolerance_mm: float, what: str) -> None:
-    """Refuse a fit whose RMS residual exceeds the tolerance, in one line."""
+def check_fit(fit: Fit, tolerance_mm: float, what: str, outliers: str = "") -> None:
+    """Refuse a fit whose RMS residual exceeds the tolerance, in one line; ``outliers``: how to leave a
+    scan's stray points out (the setting's name), where none were left out."""
     if fit.rms_m / MM > tolerance_mm:
+        stray = f", or, if the scan has stray points, leave them out ({outliers} 0.02)" if outliers else ""
         raise InvalidInputError(
             f"{what}: the fitted {fit.member}'s RMS residual {fit.rms_m / MM:.2f} mm (largest "
             f"{fit.max_residual_m / MM:.2f} mm) exceeds fit_tolerance_mm = {tolerance_mm:g}: the surface is not a "
-            "sphere, cylinder, capsule or (rounded) box; raise the tolerance to accept the enclosing solid"
+            f"sphere, cylinder, capsule or (rounded) box; raise the tolerance to accept the enclosing solid{stray}"
         )

@@ -9,6 +9,7 @@ object has in the units given (a mesh in m read as mm is 1000 times too small).
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,9 +70,16 @@ def _trimesh(path: Path, field: str):
             f"{field} = {str(path)!r}: reading {path.suffix} files needs trimesh: pip install 'vine_plan[mesh]'"
         ) from e
     try:
-        return trimesh.load(str(path), force=None, process=True)
+        loaded = trimesh.load(str(path), force=None, process=False)
     except Exception as e:
         raise InvalidInputError(f"{field} = {str(path)!r}: cannot read it ({' '.join(str(e).split())[:160]})") from e
+    if hasattr(loaded, "dump") and not hasattr(loaded, "faces"):  # a scene: its meshes as one
+        loaded = loaded.dump(concatenate=True)
+    # processing (merging duplicate vertices) drops non-finite ones silently: they are refused first
+    _check_finite(np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), float), str(path), field)
+    if isinstance(loaded, trimesh.Trimesh):
+        loaded.process(validate=False)
+    return loaded
 
 
 def _text_points(path: Path, field: str) -> np.ndarray:
@@ -124,8 +132,6 @@ def read_surface(path: str | Path, kind: str, units: str = "mm", field: str = ""
         pts = _text_points(p, field)
     else:
         loaded = _trimesh(p, field)
-        if hasattr(loaded, "dump") and not hasattr(loaded, "faces"):  # a scene: its meshes as one
-            loaded = loaded.dump(concatenate=True)
         pts = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), float)
         f = getattr(loaded, "faces", None)
         if kind == "mesh":
@@ -137,6 +143,12 @@ def read_surface(path: str | Path, kind: str, units: str = "mm", field: str = ""
             watertight = bool(loaded.is_watertight and loaded.is_winding_consistent)
     pts = np.asarray(pts, float) * UNITS[units]
     _check_points(pts, str(p), field, units, 4 if faces is not None else MIN_POINTS)  # a mesh is sampled
+    spread = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
+    if faces is not None and spread[2] <= 1e-6 * spread[0]:  # a scan this flat is refused by the fit (one side)
+        raise InvalidInputError(
+            f"{field} = {str(p)!r}: the mesh is flat (its vertices lie in one plane): it has no thickness to fit a "
+            "solid to; give the object's thickness (a closed mesh), or its shape"
+        )
     return SurfaceFile(kind, pts, faces, str(p), digest(p), watertight)
 
 
@@ -157,15 +169,25 @@ def read_any(path: str | Path, units: str = "mm", field: str = "file") -> Surfac
     return read_surface(p, "mesh", units, field)
 
 
+def _check_finite(pts: np.ndarray, path: str, field: str) -> None:
+    bad = ~np.isfinite(pts).all(axis=1)
+    if bad.any():
+        raise InvalidInputError(
+            f"{field} = {path!r}: {int(bad.sum())} of its points {'has' if bad.sum() == 1 else 'have'} NaN or "
+            f"infinite coordinates (the first is point {int(np.argmax(bad))}); remove them"
+        )
+
+
 def _check_points(pts: np.ndarray, path: str, field: str, units: str, least: int = MIN_POINTS) -> None:
     if len(pts) < least:
         what = "vertices" if least < MIN_POINTS else "points"
         raise InvalidInputError(f"{field} = {path!r}: {len(pts)} {what}; a fit needs at least {least}")
-    bad = ~np.isfinite(pts).all(axis=1)
-    if bad.any():
+    _check_finite(pts, path, field)
+    spread = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False) / math.sqrt(len(pts))
+    if spread[1] <= 1e-6 * spread[0]:  # no solid has them as its surface (a sampled edge, a wire)
         raise InvalidInputError(
-            f"{field} = {path!r}: {int(bad.sum())} points have NaN or infinite coordinates (the first is point "
-            f"{int(np.argmax(bad))}); remove them"
+            f"{field} = {path!r}: its {len(pts)} points lie on a line (their spread across it is "
+            f"{spread[1] / MM:.2g} mm); a fit needs a surface: scan the object itself"
         )
     size_mm = float(np.ptp(pts, axis=0).max()) / MM
     lo, hi = SIZE_RANGE_MM
