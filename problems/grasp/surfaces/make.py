@@ -101,7 +101,7 @@ EXAMPLES = {
     "mug_mesh": {
         "make": lambda: _place(mug(), [0, 0, 380]),
         "file": "mug.stl",
-        "fields": {"mass_g": 550.0, "friction": 0.6, "fit_tolerance_mm": 10.0},
+        "fields": {"mass_g": 550.0, "friction": 0.6, "robust_fraction": 0.15},
         "primitive": {
             "shape": "cylinder",
             "diameter_mm": 82.0,
@@ -110,9 +110,9 @@ EXAMPLES = {
             "position_mm": [0, 0, 380],
         },
         "source": "the ceramic mug of Table S2 (550 g, 82 mm; 95 mm tall, estimated) with a handle on the far side "
-        "(estimated: 5 mm thick, 24 mm out); the fit encloses the handle (its RMS residual is the handle's), "
-        "so the margin is not the bare cylinder's and only the primitive's verdict, mode and set are kept",
-        "margin": False,
+        "(estimated: 5 mm thick, 24 mm out), about 12 % of its surface; 15 % of the points may lie outside the fit, "
+        "so the solid is the mug's body and the contacts lie on it, and the re-check holds the fingers clear of the "
+        "handle against the mesh (a solid enclosing the handle too put the contacts 10 mm off the real mug)",
     },
     "strawberry_scan": {
         "make": scan,
@@ -155,8 +155,7 @@ def expected_of(name: str, ex: dict) -> dict:
         return {"feasible": False}
     c = res.chosen.solution
     out = {"feasible": True, "mode": c.mode, "finger_set": c.finger_set}
-    if ex.get("margin", True):
-        out.update(margin_n_min=round(0.9 * res.force.margin_n, 4), margin_n_max=round(1.1 * res.force.margin_n, 4))
+    out.update(margin_n_min=round(0.9 * res.force.margin_n, 4), margin_n_max=round(1.1 * res.force.margin_n, 4))
     return out
 
 
