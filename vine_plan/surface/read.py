@@ -143,12 +143,6 @@ def read_surface(path: str | Path, kind: str, units: str = "mm", field: str = ""
             watertight = bool(loaded.is_watertight and loaded.is_winding_consistent)
     pts = np.asarray(pts, float) * UNITS[units]
     _check_points(pts, str(p), field, units, 4 if faces is not None else MIN_POINTS)  # a mesh is sampled
-    spread = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
-    if faces is not None and spread[2] <= 1e-6 * spread[0]:  # a scan this flat is refused by the fit (one side)
-        raise InvalidInputError(
-            f"{field} = {str(p)!r}: the mesh is flat (its vertices lie in one plane): it has no thickness to fit a "
-            "solid to; give the object's thickness (a closed mesh), or its shape"
-        )
     return SurfaceFile(kind, pts, faces, str(p), digest(p), watertight)
 
 
@@ -179,15 +173,23 @@ def _check_finite(pts: np.ndarray, path: str, field: str) -> None:
 
 
 def _check_points(pts: np.ndarray, path: str, field: str, units: str, least: int = MIN_POINTS) -> None:
+    """The checks every surface file passes (``least`` < MIN_POINTS: a mesh's vertices, which are sampled)."""
+    mesh = least < MIN_POINTS
     if len(pts) < least:
-        what = "vertices" if least < MIN_POINTS else "points"
-        raise InvalidInputError(f"{field} = {path!r}: {len(pts)} {what}; a fit needs at least {least}")
+        raise InvalidInputError(
+            f"{field} = {path!r}: {len(pts)} {'vertices' if mesh else 'points'}; a fit needs at least {least}"
+        )
     _check_finite(pts, path, field)
-    spread = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False) / math.sqrt(len(pts))
+    spread = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False) / math.sqrt(len(pts))  # rms along each axis
     if spread[1] <= 1e-6 * spread[0]:  # no solid has them as its surface (a sampled edge, a wire)
         raise InvalidInputError(
             f"{field} = {path!r}: its {len(pts)} points lie on a line (their spread across it is "
             f"{spread[1] / MM:.2g} mm); a fit needs a surface: scan the object itself"
+        )
+    if mesh and spread[2] <= 1e-6 * spread[0]:  # a scan this flat is refused by the fit (one side seen)
+        raise InvalidInputError(
+            f"{field} = {path!r}: the mesh is flat (its vertices lie in one plane): it has no thickness to fit a "
+            "solid to; give the object's thickness (a closed mesh), or its shape"
         )
     size_mm = float(np.ptp(pts, axis=0).max()) / MM
     lo, hi = SIZE_RANGE_MM
